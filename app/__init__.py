@@ -1,0 +1,1 @@
+"""fusemap application layer: the command line and (later) the HTTP service."""

@@ -1,0 +1,23 @@
+"""The ``fusemap`` command line: thin shells over functions in slam/ and drivers/."""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="fusemap: dense RGB-D mapping with wheel/IMU fusion")
+
+# Each command group lives in app/commands/<name>.py and registers itself here.
+COMMAND_MODULES = ["map", "eval"]
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"app.commands.{_name}").register(app)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()
