@@ -1,0 +1,85 @@
+"""Motion priors: where tracking starts, and which pose a frame is integrated with.
+
+The pipeline asks a prior for the initial guess of each frame (``predict``), runs
+tracking from it, and hands the result back (``correct``); the pose ``correct``
+returns is the pose the frame is integrated into the map with. Visual-only
+mapping uses the constant-velocity prior below; the fusion filter implements the
+same protocol and additionally accepts wheel ticks, IMU samples and external
+poses at any time.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from slam.types import ImuSample, PoseStamped, TrackingResult, WheelTicks
+
+
+class MotionPrior(Protocol):
+    name: str
+
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        """Initial guess T_world_camera for the frame at ``stamp_ns``."""
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        """Take tracking's result for that frame; return the T_world_camera to integrate with."""
+
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None: ...
+
+    def add_imu(self, sample: ImuSample) -> None: ...
+
+    def add_pose(self, pose: PoseStamped) -> None: ...
+
+
+class ConstantVelocityPrior:
+    """Predicts the next pose by repeating the last inter-frame motion, scaled to the time step."""
+
+    name = "visual"
+
+    def __init__(self, T_world_camera0: npt.NDArray[np.float64] | None = None, damping: float = 1.0) -> None:
+        self._T = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self._prev: tuple[int, npt.NDArray[np.float64]] | None = None
+        self._last: tuple[int, npt.NDArray[np.float64]] | None = None
+        self.damping = damping
+
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        if self._last is None:
+            return self._T.copy()
+        t1, T1 = self._last
+        if self._prev is None:
+            return T1.copy()
+        t0, T0 = self._prev
+        delta = np.linalg.inv(T0) @ T1
+        dt_prev = max(t1 - t0, 1)
+        ratio = (stamp_ns - t1) / dt_prev
+        return T1 @ _scale_motion(delta, ratio * self.damping)
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        T = result.T_world_camera if result.ok else result.T_initial_guess
+        self._prev, self._last = self._last, (result.stamp_ns, np.asarray(T, dtype=np.float64).copy())
+        return T
+
+    # Visual-only mapping ignores external data.
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        return None
+
+    def add_imu(self, sample: ImuSample) -> None:
+        return None
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        return None
+
+
+def _scale_motion(delta: npt.NDArray[np.float64], s: float) -> npt.NDArray[np.float64]:
+    """delta^s on SE(3) via the rotation vector (screw-free approximation, fine for small steps)."""
+    from scipy.spatial.transform import Rotation
+
+    if abs(s - 1.0) < 1e-9:
+        return delta.copy()
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(delta[:3, :3]).as_rotvec() * s).as_matrix()
+    out[:3, 3] = delta[:3, 3] * s
+    return out
