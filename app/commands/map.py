@@ -1,0 +1,78 @@
+"""``fusemap map SOURCE --out DIR``: map a recorded dataset and write trajectory, mesh and summary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from app.mapping_job import PRIORS, run_mapping
+from app.settings import SettingsError, load_settings
+from drivers import DriverError
+from drivers.registry import open_dataset
+from slam.types import SlamError
+
+# The documented fast preset: track at half resolution with fewer coarse iterations, integrate at full.
+FAST_PRESET: dict[str, Any] = {"tracking": {"scale": 0.5, "iterations": [6, 3, 1]}}
+
+
+def _overrides(device: str | None, method: str | None, voxel: float | None, scale: float | None, fast: bool) -> dict[str, Any]:
+    o: dict[str, Any] = {}
+    if fast:
+        o = {k: dict(v) for k, v in FAST_PRESET.items()}
+    if device:
+        o["device"] = device
+    if method:
+        o.setdefault("tracking", {})["method"] = method
+    if scale:
+        o.setdefault("tracking", {})["scale"] = scale
+    if voxel:
+        o.setdefault("mapping", {})["voxel_size_m"] = voxel
+    return o
+
+
+def map_command(
+    source: Annotated[Path, typer.Argument(help="TUM RGB-D folder or 3DMatch sequence folder")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="output folder")],
+    device: Annotated[Optional[str], typer.Option(help="Open3D device: CPU:0 or CUDA:0")] = None,
+    method: Annotated[Optional[str], typer.Option(help="tracking: point-to-plane | intensity | hybrid")] = None,
+    voxel_size: Annotated[Optional[float], typer.Option("--voxel-size", help="TSDF voxel size, metres")] = None,
+    tracking_scale: Annotated[Optional[float], typer.Option(help="tracking resolution factor (0.5 = half)")] = None,
+    fast: Annotated[bool, typer.Option("--fast", help="fast preset: track at half resolution, integrate at full")] = False,
+    fusion: Annotated[str, typer.Option(help=f"use of external data: {' | '.join(PRIORS)}")] = "visual",
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML settings file")] = None,
+    max_frames: Annotated[int, typer.Option(help="stop after N frames (0 = all)")] = 0,
+    no_mesh: Annotated[bool, typer.Option("--no-mesh", help="skip mesh extraction")] = False,
+) -> None:
+    """Map a recorded RGB-D sequence; writes trajectory.tum, mesh.ply, map.npz, config.yaml, summary.json."""
+    console = Console(stderr=True)
+    try:
+        settings = load_settings(config, _overrides(device, method, voxel_size, tracking_scale, fast))
+        kwargs = {"max_frames": max_frames} if max_frames else {}
+        dataset = open_dataset(source, **kwargs)
+        with Progress(
+            TextColumn("[bold]mapping"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+            TimeRemainingColumn(), console=console, transient=False,
+        ) as progress:
+            task = progress.add_task("map", total=len(dataset), info="")
+
+            def on_frame(o: Any) -> None:
+                progress.update(task, advance=1, info=f"{o.tracking.status} fit {o.tracking.fitness:.2f}")
+
+            run = run_mapping(dataset, out, settings, fusion, on_frame, write_mesh=not no_mesh)
+    except (SettingsError, DriverError, SlamError, ValueError) as e:
+        console.print(f"[red]error:[/red] {e}")
+        raise typer.Exit(2) from e
+    s = run.summary
+    line = f"{s['frames']} frames, {s['fps']:.2f} fps, lost {s['lost_frames']}"
+    if "ate_rmse_m" in s:
+        line += f", ATE RMSE {s['ate_rmse_m']:.4f} m"
+    console.print(line)
+    console.print(f"wrote {out}/summary.json")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("map")(map_command)

@@ -1,0 +1,114 @@
+"""One mapping run over a recorded dataset: source -> pipeline -> files in an output folder.
+
+Writes ``trajectory.tum`` (the poses frames were integrated with), ``mesh.ply``,
+``map.npz`` (the TSDF), ``config.yaml`` (the settings used) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import open3d as o3d
+
+from app.settings import FusemapSettings
+from drivers.base import DatasetSource
+from slam.evaluation import EvaluationError, ate, rpe
+from slam.motion import ConstantVelocityPrior, MotionPrior
+from slam.pipeline import FrameOutcome, MappingPipeline, PipelineResult
+from slam.trajectory_io import Trajectory, write_tum
+
+# fusion mode -> factory(source, settings) building the motion prior for that mode
+PriorFactory = Callable[[DatasetSource, FusemapSettings], MotionPrior]
+PRIORS: dict[str, PriorFactory] = {
+    "visual": lambda source, settings: ConstantVelocityPrior(),
+}
+
+
+@dataclass(frozen=True)
+class MappingRun:
+    result: PipelineResult
+    trajectory: Trajectory
+    summary: dict[str, Any]
+    out_dir: Path
+
+
+def trajectory_of(result: PipelineResult, tracked: bool = False) -> Trajectory:
+    poses = result.tracked_poses() if tracked else result.poses()
+    return Trajectory(result.stamps_ns(), poses)
+
+
+def evaluate(gt: Trajectory | None, est: Trajectory) -> dict[str, Any]:
+    """ATE (SE(3)-aligned) and RPE per frame and per second, when ground truth exists."""
+    if gt is None:
+        return {}
+    out: dict[str, Any] = {}
+    try:
+        a = ate(gt, est, align=True)
+        out["ate_rmse_m"] = a.rmse
+        out["ate"] = {k: v for k, v in a.as_dict().items() if k != "T_ref_est"}
+        out["rpe_frame"] = rpe(gt, est, 1, "frames").as_dict()
+        span_s = (est.stamps_ns[-1] - est.stamps_ns[0]) / 1e9 if len(est) else 0.0
+        if span_s > 1.2:
+            out["rpe_second"] = rpe(gt, est, 1.0, "seconds").as_dict()
+    except EvaluationError as e:
+        out["evaluation_error"] = str(e)
+    return out
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_mapping(
+    source: DatasetSource,
+    out_dir: Path,
+    settings: FusemapSettings,
+    fusion: str = "visual",
+    on_frame: Callable[[FrameOutcome], None] | None = None,
+    write_mesh: bool = True,
+    write_map: bool = True,
+) -> MappingRun:
+    if fusion not in PRIORS:
+        raise ValueError(f"unknown fusion mode {fusion!r}; choose one of {', '.join(PRIORS)}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(settings.to_yaml())
+    prior = PRIORS[fusion](source, settings)
+    pipeline = MappingPipeline.from_config(source.intrinsics, settings.engine(), prior)
+    t_wall = time.perf_counter()
+    result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)
+    est = trajectory_of(result)
+    write_tum(out_dir / "trajectory.tum", est)
+    files = {"trajectory": "trajectory.tum"}
+    if write_mesh:
+        mesh = pipeline.map.mesh(settings.mapping.mesh_weight_threshold)
+        o3d.t.io.write_triangle_mesh(str(out_dir / "mesh.ply"), mesh)
+        files["mesh"] = "mesh.ply"
+    if write_map:
+        pipeline.map.save(out_dir / "map.npz")
+        files["map"] = "map.npz"
+    summary: dict[str, Any] = {
+        "source": str(getattr(source, "root", source.name)),
+        "fusion": fusion,
+        "frames": result.frames,
+        "seconds": round(result.seconds, 3),
+        "fps": round(result.fps, 3),
+        "lost_frames": result.lost_frames,
+        "lost_spans": result.lost_spans(),
+        "degenerate_frames": result.degenerate_frames,
+        "mean_fitness": float(np.mean([o.tracking.fitness for o in result.outcomes])) if result.outcomes else 0.0,
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+        "wall_seconds": round(time.perf_counter() - t_wall, 3),
+        "device": settings.device,
+        "settings": settings.model_dump(mode="json", exclude={"service"}),
+        "files": files,
+    }
+    summary.update(evaluate(source.groundtruth(), est))
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return MappingRun(result, est, summary, out_dir)

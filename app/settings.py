@@ -1,0 +1,81 @@
+"""fusemap settings: one pydantic-settings model with nested sections.
+
+Precedence, highest first: command-line flags, environment (``FUSEMAP_`` prefix,
+``__`` between sections, e.g. ``FUSEMAP_TRACKING__METHOD=hybrid``), a YAML file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from slam.config import CameraConfig, EngineConfig, MappingConfig, TrackingConfig
+
+
+class SettingsError(ValueError):
+    """The configuration could not be read or is invalid."""
+
+
+class ServiceConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    host: str = "0.0.0.0"
+    port: int = Field(8080, ge=1, le=65535)
+
+
+class FusemapSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FUSEMAP_", env_nested_delimiter="__", extra="forbid")
+
+    device: str = "CPU:0"
+    camera: CameraConfig = CameraConfig()
+    tracking: TrackingConfig = TrackingConfig()
+    mapping: MappingConfig = MappingConfig()
+    service: ServiceConfig = ServiceConfig()
+
+    def engine(self) -> EngineConfig:
+        return EngineConfig(device=self.device, camera=self.camera, tracking=self.tracking, mapping=self.mapping)
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_settings(config_file: Path | None = None, overrides: dict[str, Any] | None = None) -> FusemapSettings:
+    """Settings from a YAML file, the environment and explicit overrides (nested dicts)."""
+    file_values: dict[str, Any] = {}
+    if config_file is not None:
+        try:
+            file_values = yaml.safe_load(Path(config_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as e:
+            raise SettingsError(f"cannot read config file {config_file}: {e}") from e
+        if not isinstance(file_values, dict):
+            raise SettingsError(f"config file {config_file} must hold a mapping of sections (tracking:, mapping:, ...)")
+
+    try:
+        defaults = FusemapSettings.model_construct().model_dump()
+        from_env = _diff(FusemapSettings().model_dump(), defaults)  # what the environment changes
+        merged = _deep_merge(_deep_merge(file_values, from_env), overrides or {})
+        return FusemapSettings(**merged)
+    except ValidationError as e:
+        raise SettingsError(f"invalid settings: {e}") from e
+
+
+def _diff(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in a.items():
+        if isinstance(v, dict) and isinstance(b.get(k), dict):
+            d = _diff(v, b[k])
+            if d:
+                out[k] = d
+        elif b.get(k) != v:
+            out[k] = v
+    return out

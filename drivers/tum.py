@@ -1,0 +1,210 @@
+"""TUM RGB-D folders: rgb.txt / depth.txt associated by time stamp, groundtruth.txt, accelerometer.txt.
+
+Also reads the simulator's extras in the same layout (imu.txt, wheel.txt, calibration.yaml).
+Intrinsics come from, in order: the caller, ``calibration.yaml``/``camera.yaml`` in the
+folder, or the TUM camera named in rgb.txt's header or the folder name (freiburg1/2/3).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from drivers import DriverError
+from drivers.images import read_colour, read_depth
+from slam.trajectory_io import Trajectory, TrajectoryFormatError, read_tum
+from slam.types import CameraIntrinsics, ImuSample, RgbdFrame, WheelTicks
+
+# TUM's published calibration of its three Kinects (depth factor 5000).
+TUM_CAMERAS = {
+    "freiburg1": CameraIntrinsics(640, 480, 517.306408, 516.469215, 318.643040, 255.313989,
+                                  (0.262383, -0.953104, -0.005358, 0.002628, 1.163314)),
+    "freiburg2": CameraIntrinsics(640, 480, 520.908620, 521.007327, 325.141442, 249.701764,
+                                  (0.231222, -0.784899, -0.003257, -0.000105, 0.917205)),
+    "freiburg3": CameraIntrinsics(640, 480, 535.4, 539.2, 320.1, 247.6),
+}
+TUM_DEPTH_SCALE = 5000.0
+
+
+def _list_file(path: Path) -> list[tuple[float, str]]:
+    if not path.is_file():
+        raise DriverError(f"{path} is missing; a TUM RGB-D folder needs rgb.txt and depth.txt")
+    out: list[tuple[float, str]] = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        try:
+            out.append((float(parts[0]), parts[1]))
+        except (ValueError, IndexError):
+            raise DriverError(f"line {n} of {path}: expected 'timestamp filename', got {line!r}") from None
+    return out
+
+
+def associate(
+    rgb: list[tuple[float, str]], depth: list[tuple[float, str]], max_diff_s: float = 0.02
+) -> list[tuple[float, str, float, str]]:
+    """Pair each colour image with the nearest unused depth image within max_diff_s (TUM's rule)."""
+    if not depth:
+        return []
+    dt = np.array([t for t, _ in depth])
+    used: set[int] = set()
+    pairs = []
+    for t, f in rgb:
+        j = int(np.argmin(np.abs(dt - t)))
+        if abs(dt[j] - t) < max_diff_s and j not in used:
+            used.add(j)
+            pairs.append((t, f, float(dt[j]), depth[j][1]))
+    return pairs
+
+
+def _numeric_rows(path: Path, ncols: int) -> np.ndarray:
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split()
+        if len(parts) < ncols:
+            raise DriverError(f"line {n} of {path}: expected {ncols} numbers, got {len(parts)}")
+        try:
+            rows.append([float(x) for x in parts[:ncols]])
+        except ValueError:
+            raise DriverError(f"line {n} of {path}: not a number in {s!r}") from None
+    return np.array(rows, dtype=np.float64).reshape(-1, ncols)
+
+
+def _intrinsics_from_yaml(path: Path) -> tuple[CameraIntrinsics, float | None]:
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise DriverError(f"{path} is not valid YAML: {e}") from e
+    cam = data.get("camera", data.get("intrinsics"))
+    if not isinstance(cam, dict):
+        raise DriverError(f"{path} has no 'camera' section with width, height, fx, fy, cx, cy")
+    cam = cam.get("intrinsics", cam) if isinstance(cam.get("intrinsics"), dict) else cam
+    try:
+        K = CameraIntrinsics(
+            int(cam["width"]), int(cam["height"]), float(cam["fx"]), float(cam["fy"]),
+            float(cam["cx"]), float(cam["cy"]), tuple(float(d) for d in cam.get("distortion", ()) or ()),
+        )
+    except KeyError as e:
+        raise DriverError(f"{path}: camera section lacks {e}; it needs width, height, fx, fy, cx, cy") from e
+    scale = cam.get("depth_scale", data.get("depth_scale"))
+    return K, (float(scale) if scale is not None else None)
+
+
+def tum_camera_for(root: Path) -> CameraIntrinsics | None:
+    """The TUM camera named in rgb.txt's header or in the folder name, if any."""
+    text = root.name
+    rgb = root / "rgb.txt"
+    if rgb.is_file():
+        with rgb.open() as f:
+            text += " " + "".join(f.readline() for _ in range(3))
+    m = re.search(r"(freiburg[123]|fr[123])", text)
+    if not m:
+        return None
+    key = "freiburg" + m.group(1)[-1]
+    return TUM_CAMERAS[key]
+
+
+@dataclass
+class TumFolderSource:
+    """A TUM RGB-D folder as a frame source (images are read ahead on a worker thread)."""
+
+    root: Path
+    intrinsics: CameraIntrinsics
+    depth_scale: float
+    pairs: list[tuple[float, str, float, str]]
+    name: str = "tum"
+    prefetch: int = 4
+
+    @classmethod
+    def open(
+        cls, root: str | Path, intrinsics: CameraIntrinsics | None = None, depth_scale: float | None = None,
+        max_frames: int = 0, stride: int = 1,
+    ) -> "TumFolderSource":
+        root = Path(root)
+        if not root.is_dir():
+            raise DriverError(f"{root} is not a folder; give a TUM RGB-D folder (rgb/, depth/, rgb.txt, depth.txt)")
+        pairs = associate(_list_file(root / "rgb.txt"), _list_file(root / "depth.txt"))
+        if not pairs:
+            raise DriverError(f"{root}: no colour image has a depth image within 20 ms; check rgb.txt and depth.txt")
+        pairs = pairs[:: max(1, stride)]
+        if max_frames > 0:
+            pairs = pairs[:max_frames]
+        scale = depth_scale
+        if intrinsics is None:
+            for name in ("calibration.yaml", "camera.yaml"):
+                if (root / name).is_file():
+                    intrinsics, s = _intrinsics_from_yaml(root / name)
+                    scale = scale or s
+                    break
+        if intrinsics is None:
+            intrinsics = tum_camera_for(root)
+        if intrinsics is None:
+            raise DriverError(
+                f"{root}: cannot tell which camera recorded this folder; add a camera.yaml with a 'camera' "
+                "section (width, height, fx, fy, cx, cy, distortion, depth_scale) or pass the intrinsics"
+            )
+        return cls(root, intrinsics, float(scale or TUM_DEPTH_SCALE), pairs)
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def _load(self, i: int) -> RgbdFrame:
+        t, frgb, _, fdep = self.pairs[i]
+        colour = read_colour(self.root / frgb)
+        depth = read_depth(self.root / fdep)
+        K = self.intrinsics
+        if colour.shape[:2] != (K.height, K.width) or depth.shape != (K.height, K.width):
+            raise DriverError(
+                f"{self.root / frgb}: images are {colour.shape[1]}x{colour.shape[0]} (colour) and "
+                f"{depth.shape[1]}x{depth.shape[0]} (depth) but the camera is {K.width}x{K.height}; "
+                "fix the intrinsics in camera.yaml"
+            )
+        return RgbdFrame(int(round(t * 1e9)), colour, depth, self.depth_scale, K, index=i)
+
+    def __iter__(self) -> Iterator[RgbdFrame]:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            futures = [pool.submit(self._load, i) for i in range(min(self.prefetch, len(self)))]
+            for i in range(len(self)):
+                frame = futures.pop(0).result()
+                nxt = i + self.prefetch
+                if nxt < len(self):
+                    futures.append(pool.submit(self._load, nxt))
+                yield frame
+
+    def groundtruth(self) -> Trajectory | None:
+        p = self.root / "groundtruth.txt"
+        if not p.is_file():
+            return None
+        try:
+            return read_tum(p)
+        except TrajectoryFormatError as e:
+            raise DriverError(f"ground truth of {self.root} is unreadable: {e}") from e
+
+    def imu(self) -> list[ImuSample]:
+        """IMU samples: imu.txt (t gx gy gz ax ay az) or TUM's accelerometer.txt (t ax ay az)."""
+        if (self.root / "imu.txt").is_file():
+            a = _numeric_rows(self.root / "imu.txt", 7)
+            return [ImuSample(int(round(r[0] * 1e9)), gyro=r[1:4], accel=r[4:7]) for r in a]
+        if (self.root / "accelerometer.txt").is_file():
+            a = _numeric_rows(self.root / "accelerometer.txt", 4)
+            return [ImuSample(int(round(r[0] * 1e9)), accel=r[1:4], frame_id="camera") for r in a]
+        return []
+
+    def wheel_ticks(self) -> list[WheelTicks]:
+        """Cumulative wheel counts from wheel.txt (t left right)."""
+        p = self.root / "wheel.txt"
+        if not p.is_file():
+            return []
+        a = _numeric_rows(p, 3)
+        return [WheelTicks(int(round(r[0] * 1e9)), int(r[1]), int(r[2]), seq=i) for i, r in enumerate(a)]

@@ -1,0 +1,76 @@
+"""Engine configuration sections (plain pydantic models; the app composes them into settings).
+
+Every field has the default that ``fusemap map`` uses; the config actually used is
+written next to every result as ``config.yaml``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+TrackingMethod = Literal["point-to-plane", "intensity", "hybrid"]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CameraConfig(_Section):
+    """Pre-processing of every frame before tracking and integration."""
+
+    undistort: bool = Field(True, description="remove lens distortion (OpenCV) when the intrinsics carry it")
+    depth_min_m: float = Field(0.1, gt=0, description="readings nearer than this are dropped")
+    depth_max_m: float = Field(3.0, gt=0, description="readings farther than this are dropped")
+    bilateral: bool = Field(False, description="edge-preserving bilateral filter on depth")
+    bilateral_sigma_px: float = Field(3.0, gt=0)
+    bilateral_sigma_m: float = Field(0.03, gt=0)
+
+
+class TrackingConfig(_Section):
+    """Frame-to-model dense tracking against the ray-cast TSDF model."""
+
+    method: TrackingMethod = "point-to-plane"
+    scale: float = Field(1.0, gt=0, le=1.0, description="tracking resolution (0.5 = half); integration stays full")
+    depth_max_m: float = Field(3.0, gt=0)
+    depth_diff_m: float = Field(0.07, gt=0, description="correspondence outlier distance (metres)")
+    depth_huber_m: float = Field(0.05, gt=0)
+    intensity_huber: float = Field(0.1, gt=0)
+    iterations: tuple[int, ...] = Field((6, 3, 1), description="Gauss-Newton iterations per pyramid level, fine to coarse")
+    min_fitness: float = Field(0.15, ge=0, le=1, description="below this inlier fraction a frame is lost")
+    max_translation_m: float = Field(0.30, gt=0, description="per-frame jump from the prior beyond which a frame is lost")
+    max_rotation_deg: float = Field(30.0, gt=0)
+    degeneracy_threshold: float = Field(
+        0.003, ge=0, description="smallest normalised eigenvalue of the information matrix below which a direction is unconstrained"
+    )
+    information_stride: int = Field(4, ge=1, description="pixel stride of the information-matrix estimate")
+    depth_sigma_m: float = Field(0.01, gt=0, description="residual std used to scale the information matrix")
+
+    @field_validator("iterations")
+    @classmethod
+    def _levels(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if not v or any(i < 0 for i in v):
+            raise ValueError("iterations needs one non-negative count per pyramid level, e.g. [6, 3, 1]")
+        return v
+
+
+class MappingConfig(_Section):
+    """TSDF voxel-block grid."""
+
+    voxel_size_m: float = Field(3.0 / 512, gt=0)
+    block_resolution: int = Field(16, ge=4)
+    block_count: int = Field(40000, ge=100)
+    trunc_voxels: float = Field(8.0, gt=0, description="truncation distance in voxels")
+    depth_max_m: float = Field(3.0, gt=0)
+    integrate_every: int = Field(1, ge=1)
+    raycast_depth_min_m: float = Field(0.1, gt=0)
+    raycast_weight_threshold: float = Field(-1.0, description="-1: Open3D's default (min(frames, 3))")
+    mesh_weight_threshold: float = Field(3.0, ge=0)
+
+
+class EngineConfig(_Section):
+    device: str = Field("CPU:0", description="Open3D device, CPU:0 or CUDA:0")
+    camera: CameraConfig = CameraConfig()
+    tracking: TrackingConfig = TrackingConfig()
+    mapping: MappingConfig = MappingConfig()

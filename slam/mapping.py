@@ -1,0 +1,184 @@
+"""TSDF map on Open3D's VoxelBlockGrid: integrate, ray cast, extract, save and load."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+import open3d.core as o3c
+
+from slam.config import MappingConfig
+from slam.types import CameraIntrinsics, SlamError
+
+
+class MapError(SlamError):
+    """The map could not be saved, loaded or extracted."""
+
+
+def intrinsic_tensor(K: CameraIntrinsics) -> o3c.Tensor:
+    return o3c.Tensor(K.matrix, dtype=o3c.float64)
+
+
+def extrinsic_tensor(T_world_camera: npt.NDArray[np.float64]) -> o3c.Tensor:
+    """Open3D's extrinsic is world-to-camera."""
+    return o3c.Tensor(np.linalg.inv(T_world_camera), dtype=o3c.float64)
+
+
+@dataclass(frozen=True)
+class RaycastImages:
+    """Model images rendered from a pose: depth (H, W) float in depth units and colour (H, W, 3) float."""
+
+    depth: o3d.t.geometry.Image
+    colour: o3d.t.geometry.Image
+    intrinsics: CameraIntrinsics
+
+
+class TsdfMap:
+    """A coloured TSDF on a sparse voxel-block grid; frames are uint16 depth (with its scale) + uint8 colour."""
+
+    ATTRS = ("tsdf", "weight", "color")
+
+    def __init__(
+        self,
+        voxel_size_m: float = 3.0 / 512,
+        block_resolution: int = 16,
+        block_count: int = 40000,
+        trunc_voxels: float = 8.0,
+        depth_max_m: float = 3.0,
+        raycast_depth_min_m: float = 0.1,
+        raycast_weight_threshold: float = -1.0,
+        device: str = "CPU:0",
+        grid: o3d.t.geometry.VoxelBlockGrid | None = None,
+    ) -> None:
+        self.device = o3c.Device(device)
+        self.voxel_size_m = voxel_size_m
+        self.trunc_voxels = trunc_voxels
+        self.depth_max_m = depth_max_m
+        self.raycast_depth_min_m = raycast_depth_min_m
+        self.raycast_weight_threshold = raycast_weight_threshold
+        self.grid = grid or o3d.t.geometry.VoxelBlockGrid(
+            list(self.ATTRS),
+            [o3c.float32, o3c.uint16, o3c.uint16],
+            [[1], [1], [3]],
+            voxel_size_m,
+            block_resolution,
+            block_count,
+            self.device,
+        )
+        self.frames_integrated = 0
+        self._frustum_blocks: o3c.Tensor | None = None
+
+    @classmethod
+    def from_config(cls, cfg: MappingConfig, device: str = "CPU:0") -> "TsdfMap":
+        return cls(
+            cfg.voxel_size_m,
+            cfg.block_resolution,
+            cfg.block_count,
+            cfg.trunc_voxels,
+            cfg.depth_max_m,
+            cfg.raycast_depth_min_m,
+            cfg.raycast_weight_threshold,
+            device,
+        )
+
+    @property
+    def empty(self) -> bool:
+        return self.frames_integrated == 0
+
+    def integrate(
+        self,
+        depth: o3d.t.geometry.Image,
+        colour: o3d.t.geometry.Image,
+        intrinsics: CameraIntrinsics,
+        T_world_camera: npt.NDArray[np.float64],
+        depth_scale: float,
+    ) -> None:
+        """Fuse one frame (uint16 depth at depth_scale units/m, uint8 RGB, both on the map's device)."""
+        K = intrinsic_tensor(intrinsics)
+        E = extrinsic_tensor(T_world_camera)
+        blocks = self.grid.compute_unique_block_coordinates(depth, K, E, depth_scale, self.depth_max_m, self.trunc_voxels)
+        try:
+            self.grid.integrate(blocks, depth, colour, K, E, depth_scale, self.depth_max_m, self.trunc_voxels)
+        except RuntimeError as e:
+            raise MapError(
+                f"TSDF integration failed ({e}); if the voxel-block budget ran out, raise mapping.block_count "
+                "or coarsen mapping.voxel_size_m"
+            ) from e
+        self._frustum_blocks = blocks
+        self.frames_integrated += 1
+
+    def raycast(
+        self, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], depth_scale: float, colour: bool = True
+    ) -> RaycastImages:
+        """Render the model's depth (and colour) as seen from a pose, within the last frustum's blocks."""
+        if self._frustum_blocks is None:
+            raise MapError("the map is empty: integrate a frame before ray casting")
+        attrs = ["depth", "color"] if colour else ["depth"]
+        weight = self.raycast_weight_threshold
+        if weight < 0:
+            weight = float(min(self.frames_integrated, 3))
+        out = self.grid.ray_cast(
+            self._frustum_blocks,
+            intrinsic_tensor(intrinsics),
+            extrinsic_tensor(T_world_camera),
+            intrinsics.width,
+            intrinsics.height,
+            attrs,
+            depth_scale,
+            self.raycast_depth_min_m,
+            self.depth_max_m,
+            weight,
+            self.trunc_voxels,
+        )
+        depth = o3d.t.geometry.Image(out["depth"])
+        col = o3d.t.geometry.Image(out["color"]) if colour else o3d.t.geometry.Image(out["depth"])
+        return RaycastImages(depth, col, intrinsics)
+
+    def mesh(self, weight_threshold: float = 3.0) -> o3d.t.geometry.TriangleMesh:
+        try:
+            return self.grid.extract_triangle_mesh(weight_threshold).cpu()
+        except RuntimeError as e:
+            raise MapError(f"mesh extraction failed ({e}); is the map empty?") from e
+
+    def point_cloud(self, weight_threshold: float = 3.0) -> o3d.t.geometry.PointCloud:
+        try:
+            return self.grid.extract_point_cloud(weight_threshold).cpu()
+        except RuntimeError as e:
+            raise MapError(f"point-cloud extraction failed ({e}); is the map empty?") from e
+
+    def save(self, path: str | Path) -> Path:
+        """Save the voxel grid as .npz (voxel size and block resolution included)."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        self.grid.save(str(path))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, cfg: MappingConfig | None = None, device: str = "CPU:0") -> "TsdfMap":
+        path = Path(path)
+        if not path.is_file():
+            raise MapError(f"no map file at {path}; save one with TsdfMap.save or `fusemap map --out DIR`")
+        try:
+            grid = o3d.t.geometry.VoxelBlockGrid.load(str(path)).to(o3c.Device(device))
+        except RuntimeError as e:
+            raise MapError(f"{path} is not a fusemap/Open3D voxel-block-grid file ({e})") from e
+        cfg = cfg or MappingConfig()
+        m = cls(
+            grid.voxel_size(),
+            grid.block_resolution(),
+            cfg.block_count,
+            cfg.trunc_voxels,
+            cfg.depth_max_m,
+            cfg.raycast_depth_min_m,
+            cfg.raycast_weight_threshold,
+            device,
+            grid=grid,
+        )
+        m.frames_integrated = 1 if grid.hashmap().size() > 0 else 0
+        if m.frames_integrated:
+            m._frustum_blocks = grid.hashmap().key_tensor()
+        return m

@@ -1,0 +1,202 @@
+"""The mapping loop: prepare a frame, predict, track, correct, integrate.
+
+Per frame (``MappingPipeline.process``):
+  1. undistort and clip the frame (camera model);
+  2. ask the motion prior for the initial guess at the frame's time;
+  3. track the frame against the model ray-cast from that guess;
+  4. hand the result to the prior, which returns the pose to integrate with;
+  5. integrate the frame into the TSDF at that pose.
+External data (wheel ticks, IMU, poses) reaches the prior in time order between frames.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+import open3d.core as o3c
+
+from slam.camera import CameraModel
+from slam.config import EngineConfig
+from slam.mapping import TsdfMap
+from slam.motion import ConstantVelocityPrior, MotionPrior
+from slam.tracking import FrameToModelTracker
+from slam.types import CameraIntrinsics, ImuSample, PoseStamped, RgbdFrame, TrackingResult, WheelTicks
+
+
+@dataclass(frozen=True)
+class FrameOutcome:
+    index: int
+    stamp_ns: int
+    T_world_camera: npt.NDArray[np.float64]  # the pose the frame was integrated with
+    tracking: TrackingResult
+
+
+@dataclass
+class PipelineResult:
+    outcomes: list[FrameOutcome] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def frames(self) -> int:
+        return len(self.outcomes)
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+    @property
+    def lost_frames(self) -> int:
+        return sum(o.tracking.status == "lost" for o in self.outcomes)
+
+    @property
+    def degenerate_frames(self) -> int:
+        return sum(o.tracking.status == "degenerate" for o in self.outcomes)
+
+    def lost_spans(self) -> list[tuple[int, int]]:
+        """(first, last) frame indices of each run of lost frames."""
+        spans: list[tuple[int, int]] = []
+        for o in self.outcomes:
+            if o.tracking.status != "lost":
+                continue
+            if spans and spans[-1][1] == o.index - 1:
+                spans[-1] = (spans[-1][0], o.index)
+            else:
+                spans.append((o.index, o.index))
+        return spans
+
+    def stamps_ns(self) -> npt.NDArray[np.int64]:
+        return np.array([o.stamp_ns for o in self.outcomes], dtype=np.int64)
+
+    def poses(self) -> npt.NDArray[np.float64]:
+        """(N, 4, 4) integrated poses T_world_camera."""
+        return np.array([o.T_world_camera for o in self.outcomes]).reshape(-1, 4, 4)
+
+    def tracked_poses(self) -> npt.NDArray[np.float64]:
+        """(N, 4, 4) what tracking alone reported (the guess where it was lost)."""
+        return np.array([o.tracking.T_world_camera for o in self.outcomes]).reshape(-1, 4, 4)
+
+
+class MappingPipeline:
+    """Composes camera model, tracker, TSDF map and motion prior."""
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        tracker: FrameToModelTracker,
+        tsdf: TsdfMap,
+        prior: MotionPrior | None = None,
+        tracking_scale: float = 1.0,
+        integrate_every: int = 1,
+        device: str = "CPU:0",
+    ) -> None:
+        self.camera = camera
+        self.tracker = tracker
+        self.map = tsdf
+        self.prior: MotionPrior = prior or ConstantVelocityPrior()
+        self.tracking_scale = tracking_scale
+        self.integrate_every = integrate_every
+        self.device = o3c.Device(device)
+        self.track_intrinsics: CameraIntrinsics = (
+            camera.intrinsics if tracking_scale == 1.0 else camera.intrinsics.scaled(tracking_scale)
+        )
+        self._count = 0
+
+    @classmethod
+    def from_config(
+        cls, intrinsics: CameraIntrinsics, cfg: EngineConfig, prior: MotionPrior | None = None
+    ) -> "MappingPipeline":
+        return cls(
+            CameraModel.from_config(intrinsics, cfg.camera),
+            FrameToModelTracker.from_config(cfg.tracking),
+            TsdfMap.from_config(cfg.mapping, cfg.device),
+            prior,
+            cfg.tracking.scale,
+            cfg.mapping.integrate_every,
+            cfg.device,
+        )
+
+    # -- external data, forwarded to the prior ------------------------------------------------
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        self.prior.add_wheel_ticks(ticks)
+
+    def add_imu(self, sample: ImuSample) -> None:
+        self.prior.add_imu(sample)
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        self.prior.add_pose(pose)
+
+    # -- frames -------------------------------------------------------------------------------
+    def _images(self, depth: np.ndarray, colour: np.ndarray) -> tuple[o3d.t.geometry.Image, o3d.t.geometry.Image]:
+        d = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth)))
+        c = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(colour)))
+        if self.device.get_type() != o3c.Device.DeviceType.CPU:
+            d, c = d.to(self.device), c.to(self.device)
+        return d, c
+
+    def process(self, frame: RgbdFrame) -> FrameOutcome:
+        f = self.camera.prepare(frame)
+        depth, colour = self._images(f.depth, f.colour)
+        if self.tracking_scale == 1.0:
+            t_depth, t_colour = depth, colour
+        else:
+            K = self.track_intrinsics
+            t_depth, t_colour = self._images(
+                cv2.resize(np.asarray(f.depth), (K.width, K.height), interpolation=cv2.INTER_NEAREST),
+                cv2.resize(np.asarray(f.colour), (K.width, K.height), interpolation=cv2.INTER_AREA),
+            )
+        guess = self.prior.predict(f.stamp_ns)
+        if self.map.empty:
+            result = TrackingResult(f.stamp_ns, guess, guess, 1.0, 0.0, np.zeros((6, 6)), "first")
+        else:
+            result = self.tracker.track(f.stamp_ns, t_depth, t_colour, self.track_intrinsics, self.map, guess, f.depth_scale)
+        T = self.prior.correct(result)
+        if self._count % self.integrate_every == 0 or self.map.empty:
+            self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
+        self._count += 1
+        return FrameOutcome(frame.index if frame.index >= 0 else self._count - 1, f.stamp_ns, T, result)
+
+    def run(
+        self,
+        frames: Iterable[RgbdFrame],
+        wheel_ticks: Sequence[WheelTicks] = (),
+        imu: Sequence[ImuSample] = (),
+        poses: Sequence[PoseStamped] = (),
+        on_frame: Callable[[FrameOutcome], None] | None = None,
+    ) -> PipelineResult:
+        """Map a recorded sequence; external samples are delivered in time order before each frame."""
+        events = _merge_by_time(wheel_ticks, imu, poses)
+        result = PipelineResult()
+        t0 = time.perf_counter()
+        k = 0
+        for frame in frames:
+            while k < len(events) and events[k][0] <= frame.stamp_ns:
+                self._deliver(events[k][2])
+                k += 1
+            outcome = self.process(frame)
+            result.outcomes.append(outcome)
+            if on_frame is not None:
+                on_frame(outcome)
+        result.seconds = time.perf_counter() - t0
+        return result
+
+    def _deliver(self, sample: WheelTicks | ImuSample | PoseStamped) -> None:
+        if isinstance(sample, WheelTicks):
+            self.add_wheel_ticks(sample)
+        elif isinstance(sample, ImuSample):
+            self.add_imu(sample)
+        else:
+            self.add_pose(sample)
+
+
+def _merge_by_time(*streams: Sequence) -> list[tuple[int, int, object]]:
+    keyed = [[(s.stamp_ns, i, s) for s in stream] for i, stream in enumerate(streams)]
+    for k in keyed:
+        k.sort(key=lambda e: (e[0], e[1]))
+    return list(heapq.merge(*keyed, key=lambda e: (e[0], e[1])))

@@ -1,0 +1,203 @@
+"""Frame-to-model dense tracking against the ray-cast TSDF model.
+
+Each frame: render the model from the initial guess, run Open3D's multi-scale RGB-D
+odometry from the identity (input frame -> rendered model), compose with the guess,
+then judge the result: fitness, jump from the guess, and the information matrix of
+the point-to-plane problem, whose smallest eigen-directions flag degenerate
+geometry (a white corridor leaves motion along its axis unconstrained).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+import open3d.core as o3c
+
+from slam.config import TrackingConfig
+from slam.mapping import RaycastImages, TsdfMap
+from slam.types import CameraIntrinsics, InputError, TrackingResult
+
+_METHODS = {
+    "point-to-plane": o3d.t.pipelines.odometry.Method.PointToPlane,
+    "intensity": o3d.t.pipelines.odometry.Method.Intensity,
+    "hybrid": o3d.t.pipelines.odometry.Method.Hybrid,
+}
+
+
+def point_to_plane_information(
+    depth_m: npt.NDArray[np.float32], K: CameraIntrinsics, stride: int = 4, sigma_m: float = 0.01
+) -> tuple[npt.NDArray[np.float64], int]:
+    """Information matrix (tx, ty, tz, rx, ry, rz) of point-to-plane alignment to a rendered depth map.
+
+    Vertices come from ``depth_m`` (H, W) metres, normals from neighbouring vertices; each
+    valid pixel on the ``stride`` grid contributes J^T J / sigma^2 with J = [n, p x n].
+    Returns the matrix and the number of contributing points.
+    """
+    d = depth_m[::stride, ::stride].astype(np.float64)
+    h, w = d.shape
+    v, u = np.mgrid[0:h, 0:w]
+    u = u * stride
+    v = v * stride
+    x = (u - K.cx) / K.fx * d
+    y = (v - K.cy) / K.fy * d
+    P = np.stack([x, y, d], axis=-1)
+    du = P[1:-1, 2:] - P[1:-1, :-2]
+    dv = P[2:, 1:-1] - P[:-2, 1:-1]
+    n = np.cross(du, dv)
+    p = P[1:-1, 1:-1]
+    dd = d[1:-1, 1:-1]
+    valid = (dd > 0) & (d[1:-1, 2:] > 0) & (d[1:-1, :-2] > 0) & (d[2:, 1:-1] > 0) & (d[:-2, 1:-1] > 0)
+    # reject normals across depth discontinuities
+    jump = np.maximum(np.abs(d[1:-1, 2:] - d[1:-1, :-2]), np.abs(d[2:, 1:-1] - d[:-2, 1:-1]))
+    valid &= jump < 0.05 * dd * stride
+    n = n[valid]
+    p = p[valid]
+    if len(n) == 0:
+        return np.zeros((6, 6)), 0
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
+    J = np.hstack([n, np.cross(p, n)])
+    return (J.T @ J) / (sigma_m**2), int(len(n))
+
+
+def degeneracy(
+    information: npt.NDArray[np.float64], n_points: int, sigma_m: float, threshold: float
+) -> tuple[tuple[float, ...], npt.NDArray[np.float64]]:
+    """Normalised eigenvalues (ascending) and the unit directions whose eigenvalue is below threshold.
+
+    The matrix is normalised per point (times sigma^2), so a translation direction's
+    eigenvalue is the share of surface normals along it (0 = unconstrained, 1 = all).
+    """
+    if n_points == 0:
+        return (0.0,) * 6, np.eye(6)
+    Hn = information * (sigma_m**2) / n_points
+    vals, vecs = np.linalg.eigh(0.5 * (Hn + Hn.T))
+    weak = vals < threshold
+    return tuple(float(v) for v in vals), vecs[:, weak].T.copy()
+
+
+def _rotation_deg(R: npt.NDArray[np.float64]) -> float:
+    c = (np.trace(R) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+class FrameToModelTracker:
+    """Dense RGB-D tracking of a frame against the TSDF model, from an explicit initial guess."""
+
+    def __init__(
+        self,
+        method: str = "point-to-plane",
+        depth_max_m: float = 3.0,
+        depth_diff_m: float = 0.07,
+        depth_huber_m: float = 0.05,
+        intensity_huber: float = 0.1,
+        iterations: tuple[int, ...] = (6, 3, 1),
+        min_fitness: float = 0.15,
+        max_translation_m: float = 0.3,
+        max_rotation_deg: float = 30.0,
+        degeneracy_threshold: float = 0.003,
+        information_stride: int = 4,
+        depth_sigma_m: float = 0.01,
+    ) -> None:
+        if method not in _METHODS:
+            raise InputError(f"unknown tracking method {method!r}; choose one of {', '.join(_METHODS)}")
+        self.method = method
+        self._method = _METHODS[method]
+        self.uses_colour = method != "point-to-plane"
+        self.depth_max_m = depth_max_m
+        self.loss = o3d.t.pipelines.odometry.OdometryLossParams(depth_diff_m, depth_huber_m, intensity_huber)
+        self.criteria = [o3d.t.pipelines.odometry.OdometryConvergenceCriteria(int(i)) for i in iterations]
+        self.min_fitness = min_fitness
+        self.max_translation_m = max_translation_m
+        self.max_rotation_deg = max_rotation_deg
+        self.degeneracy_threshold = degeneracy_threshold
+        self.information_stride = information_stride
+        self.depth_sigma_m = depth_sigma_m
+
+    @classmethod
+    def from_config(cls, cfg: TrackingConfig) -> "FrameToModelTracker":
+        return cls(
+            cfg.method,
+            cfg.depth_max_m,
+            cfg.depth_diff_m,
+            cfg.depth_huber_m,
+            cfg.intensity_huber,
+            tuple(cfg.iterations),
+            cfg.min_fitness,
+            cfg.max_translation_m,
+            cfg.max_rotation_deg,
+            cfg.degeneracy_threshold,
+            cfg.information_stride,
+            cfg.depth_sigma_m,
+        )
+
+    def track(
+        self,
+        stamp_ns: int,
+        depth: o3d.t.geometry.Image,
+        colour: o3d.t.geometry.Image,
+        intrinsics: CameraIntrinsics,
+        tsdf: TsdfMap,
+        T_guess: npt.NDArray[np.float64],
+        depth_scale: float,
+    ) -> TrackingResult:
+        """Track one frame (uint16 depth at depth_scale, colour uint8, at ``intrinsics``' size) from ``T_guess``."""
+        t0 = time.perf_counter()
+        T_guess = np.asarray(T_guess, dtype=np.float64)
+        if not np.all(np.isfinite(T_guess)):
+            raise InputError("tracking's initial guess contains NaN; the motion prior diverged")
+        model: RaycastImages = tsdf.raycast(intrinsics, T_guess, depth_scale, colour=self.uses_colour)
+        source = o3d.t.geometry.RGBDImage(colour, depth)
+        target = o3d.t.geometry.RGBDImage(model.colour if self.uses_colour else colour, model.depth)
+        try:
+            r = o3d.t.pipelines.odometry.rgbd_odometry_multi_scale(
+                source,
+                target,
+                o3c.Tensor(intrinsics.matrix, dtype=o3c.float64),
+                o3c.Tensor(np.eye(4), dtype=o3c.float64),
+                depth_scale,
+                self.depth_max_m,
+                self.criteria,
+                self._method,
+                self.loss,
+            )
+        except RuntimeError:
+            return self._lost(stamp_ns, T_guess, t0)
+        delta = r.transformation.cpu().numpy()
+        fitness, rmse = float(r.fitness), float(r.inlier_rmse)
+        if (
+            not np.all(np.isfinite(delta))
+            or fitness < self.min_fitness
+            or np.linalg.norm(delta[:3, 3]) > self.max_translation_m
+            or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg
+        ):
+            return self._lost(stamp_ns, T_guess, t0, fitness, rmse)
+        model_depth = model.depth.as_tensor().cpu().numpy().reshape(intrinsics.height, intrinsics.width) / depth_scale
+        info, n = point_to_plane_information(model_depth, intrinsics, self.information_stride, self.depth_sigma_m)
+        eig, weak = degeneracy(info, n, self.depth_sigma_m, self.degeneracy_threshold)
+        return TrackingResult(
+            stamp_ns=stamp_ns,
+            T_world_camera=T_guess @ delta,
+            T_initial_guess=T_guess,
+            fitness=fitness,
+            inlier_rmse=rmse,
+            information=info,
+            status="degenerate" if len(weak) else "ok",
+            min_eigenvalues=eig,
+            degenerate_directions=weak,
+            seconds=time.perf_counter() - t0,
+        )
+
+    def _lost(self, stamp_ns: int, T_guess: np.ndarray, t0: float, fitness: float = 0.0, rmse: float = 0.0) -> TrackingResult:
+        return TrackingResult(
+            stamp_ns=stamp_ns,
+            T_world_camera=T_guess,
+            T_initial_guess=T_guess,
+            fitness=fitness,
+            inlier_rmse=rmse,
+            information=np.zeros((6, 6)),
+            status="lost",
+            seconds=time.perf_counter() - t0,
+        )
