@@ -1,4 +1,5 @@
-"""TUM RGB-D folders: rgb.txt / depth.txt associated by time stamp, groundtruth.txt, accelerometer.txt.
+"""TUM RGB-D folders: rgb.txt / depth.txt associated by time stamp groundtruth.txt,
+accelerometer.txt.
 
 Also reads the simulator's extras in the same layout (imu.txt, wheel.txt, calibration.yaml).
 Intrinsics come from, in order: the caller, ``calibration.yaml``/``camera.yaml`` in the
@@ -125,6 +126,7 @@ class TumFolderSource:
     pairs: list[tuple[float, str, float, str]]
     name: str = "tum"
     prefetch: int = 4
+    missing_pairs: int = 0  # pairs listed in rgb.txt/depth.txt whose image files are absent
 
     @classmethod
     def open(
@@ -134,7 +136,10 @@ class TumFolderSource:
         root = Path(root)
         if not root.is_dir():
             raise DriverError(f"{root} is not a folder; give a TUM RGB-D folder (rgb/, depth/, rgb.txt, depth.txt)")
-        pairs = associate(_list_file(root / "rgb.txt"), _list_file(root / "depth.txt"))
+        listed = associate(_list_file(root / "rgb.txt"), _list_file(root / "depth.txt"))
+        # an excerpt of a sequence keeps the full lists: use the pairs whose images are present
+        pairs = [p for p in listed if (root / p[1]).is_file() and (root / p[3]).is_file()]
+        missing = len(listed) - len(pairs)
         if not pairs:
             raise DriverError(f"{root}: no colour image has a depth image within 20 ms; check rgb.txt and depth.txt")
         pairs = pairs[:: max(1, stride)]
@@ -154,7 +159,7 @@ class TumFolderSource:
                 f"{root}: cannot tell which camera recorded this folder; add a camera.yaml with a 'camera' "
                 "section (width, height, fx, fy, cx, cy, distortion, depth_scale) or pass the intrinsics"
             )
-        return cls(root, intrinsics, float(scale or TUM_DEPTH_SCALE), pairs)
+        return cls(root, intrinsics, float(scale or TUM_DEPTH_SCALE), pairs, missing_pairs=missing)
 
     def __len__(self) -> int:
         return len(self.pairs)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +56,7 @@ class TsdfMap:
     ) -> None:
         self.device = o3c.Device(device)
         self.voxel_size_m = voxel_size_m
+        self.block_resolution = block_resolution
         self.trunc_voxels = trunc_voxels
         self.depth_max_m = depth_max_m
         self.raycast_depth_min_m = raycast_depth_min_m
@@ -150,11 +152,14 @@ class TsdfMap:
             raise MapError(f"point-cloud extraction failed ({e}); is the map empty?") from e
 
     def save(self, path: str | Path) -> Path:
-        """Save the voxel grid as .npz (voxel size and block resolution included)."""
+        """Save the voxel grid as .npz, with its geometry in a .json beside it."""
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
         self.grid.save(str(path))
+        meta = {"voxel_size_m": self.voxel_size_m, "block_resolution": self.block_resolution,
+                "trunc_voxels": self.trunc_voxels, "frames_integrated": self.frames_integrated}
+        path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
         return path
 
     @classmethod
@@ -167,18 +172,23 @@ class TsdfMap:
         except RuntimeError as e:
             raise MapError(f"{path} is not a fusemap/Open3D voxel-block-grid file ({e})") from e
         cfg = cfg or MappingConfig()
+        meta_path = path.with_suffix(".json")
+        try:
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        except ValueError as e:
+            raise MapError(f"{meta_path} is not valid JSON ({e}); delete it to load with the config's geometry") from e
         m = cls(
-            grid.voxel_size(),
-            grid.block_resolution(),
+            float(meta.get("voxel_size_m", cfg.voxel_size_m)),
+            int(meta.get("block_resolution", cfg.block_resolution)),
             cfg.block_count,
-            cfg.trunc_voxels,
+            float(meta.get("trunc_voxels", cfg.trunc_voxels)),
             cfg.depth_max_m,
             cfg.raycast_depth_min_m,
             cfg.raycast_weight_threshold,
             device,
             grid=grid,
         )
-        m.frames_integrated = 1 if grid.hashmap().size() > 0 else 0
+        m.frames_integrated = int(meta.get("frames_integrated", 1)) if grid.hashmap().size() > 0 else 0
         if m.frames_integrated:
             m._frustum_blocks = grid.hashmap().key_tensor()
         return m

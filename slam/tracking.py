@@ -149,6 +149,8 @@ class FrameToModelTracker:
         if not np.all(np.isfinite(T_guess)):
             raise InputError("tracking's initial guess contains NaN; the motion prior diverged")
         model: RaycastImages = tsdf.raycast(intrinsics, T_guess, depth_scale, colour=self.uses_colour)
+        if self.uses_colour and colour.dtype == o3c.uint8:
+            colour = colour.to(o3c.float32, False, 1.0 / 255.0)  # the model's colour is in [0, 1]
         source = o3d.t.geometry.RGBDImage(colour, depth)
         target = o3d.t.geometry.RGBDImage(model.colour if self.uses_colour else colour, model.depth)
         try:

@@ -1,0 +1,38 @@
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from app.cli import app
+from slam.trajectory_io import read_tum
+
+
+def test_map_writes_trajectory_mesh_summary_and_config(fr1_desk9, tmp_path):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["map", str(fr1_desk9), "--out", str(out), "--fast"])
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames"] == 9 and s["lost_frames"] == 0
+    assert s["fps"] > 0 and s["seconds"] > 0
+    assert 0 < s["ate_rmse_m"] < 0.05
+    assert "rpe_frame" in s and s["rpe_frame"]["n"] == 8
+    assert s["settings"]["tracking"]["scale"] == 0.5
+    traj = read_tum(out / "trajectory.tum")
+    assert len(traj) == 9 and np.allclose(traj.poses[0], np.eye(4))
+    assert (out / "mesh.ply").stat().st_size > 100000
+    assert (out / "config.yaml").read_text().count("tracking") == 1
+    assert (out / "map.npz").is_file()
+
+
+def test_config_file_and_bad_settings(fr1_desk9, tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("tracking:\n  method: nonsense\n")
+    r = CliRunner().invoke(app, ["map", str(fr1_desk9), "--out", str(tmp_path / "o"), "--config", str(cfg)])
+    assert r.exit_code == 2
+    assert "method" in r.output
+
+
+def test_missing_source_is_a_clear_error(tmp_path):
+    r = CliRunner().invoke(app, ["map", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2
+    assert "does not exist" in " ".join(r.output.split())
