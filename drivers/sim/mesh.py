@@ -65,13 +65,15 @@ class MeshBuilder:
         door_colour: Vec3 = (0.45, 0.28, 0.15),
         door_material: Material = Material(),
         jamb_colour: Vec3 | None = None,
+        floor_colour: Vec3 | None = None,
+        floor_material: Material = Material(),
     ) -> None:
         """A vertical wall from ``origin`` along horizontal ``u_axis`` with door openings.
 
         openings: (u0, u1, v0, v1) rectangles in wall coordinates (metres along the wall, metres up).
-        Each opening is closed by a door set back ``recess_m`` behind the wall, towards
-        ``normal = z_up x u_axis`` rotated to point away from the viewer side, i.e. the door lies at
-        ``origin + u*.. - n*recess`` where ``n = (-u_y, u_x, 0)`` is the wall's front normal.
+        Each opening is closed by a door set back ``recess_m`` behind the wall: the door lies at
+        ``origin + u*.. - n*recess`` where ``n = (-u_y, u_x, 0)`` is the wall's front normal (the
+        side the room is on). Jambs, lintel and the recess's floor (``floor_colour``) close the gap.
         """
         o = np.asarray(origin, dtype=np.float64)
         u = np.asarray(u_axis, dtype=np.float64)
@@ -97,8 +99,10 @@ class MeshBuilder:
             self.quad([P(u0, v0), P(u0, v0, d), P(u0, v1, d), P(u0, v1)], jamb)
             self.quad([P(u1, v0), P(u1, v0, d), P(u1, v1, d), P(u1, v1)], jamb)
             self.quad([P(u0, v1), P(u1, v1), P(u1, v1, d), P(u0, v1, d)], jamb)
-            if v0 > 0:
-                self.quad([P(u0, v0), P(u1, v0), P(u1, v0, d), P(u0, v0, d)], jamb)
+            # the recess's floor (door down to the floor) or sill
+            self.quad([P(u0, v0), P(u1, v0), P(u1, v0, d), P(u0, v0, d)],
+                      floor_colour if (v0 <= 0 and floor_colour is not None) else jamb,
+                      floor_material if v0 <= 0 else Material())
             cursor = u1
         if cursor < length_m:
             self.quad([P(cursor, 0), P(length_m, 0), P(length_m, height_m), P(cursor, height_m)], colour, material)

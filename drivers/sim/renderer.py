@@ -65,14 +65,15 @@ class Renderer:
         t_hit = hit["t_hit"].numpy()
         ok = np.isfinite(t_hit)
         all_hit = bool(ok.all())
-        pid = hit["primitive_ids"].numpy().astype(np.intp)
+        pid = hit["primitive_ids"].numpy().astype(np.int32)
         uv = hit["primitive_uvs"].numpy()
         if not all_hit:
             pid[~ok] = 0
             t_hit = np.where(ok, t_hit, np.float32(0.0))
-        points = rays[:, :3] + rays[:, 3:] * t_hit[:, None]
+        points = rays[:, 3:] * t_hit[:, None]
+        points += rays[0, :3]
         rgb = self._shader.shade(points, pid, uv)
-        n = self._shader.normals[pid]
+        n = hit["primitive_normals"].numpy()  # unit geometric normals of the hit triangles
         cos_inc = np.abs(n[:, 0] * rays[:, 3] + n[:, 1] * rays[:, 4] + n[:, 2] * rays[:, 5]) * self._inv_norm
         if not all_hit:
             rgb[~ok] = 0.0

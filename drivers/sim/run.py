@@ -18,7 +18,7 @@ from drivers.sim.camera import CameraModel, base_camera_transform, base_imu_tran
 from drivers.sim.config import SimConfig
 from drivers.sim.imu import ImuRecord, simulate_imu
 from drivers.sim.motion import MotionScript, Profile, script_for
-from drivers.sim.noise import apply_colour_noise, apply_depth_noise
+from drivers.sim.noise import NoiseBank, apply_colour_noise, apply_depth_noise
 from drivers.sim.renderer import Renderer
 from drivers.sim.robot import (
     DriveRecord, compose_planar, drive, interpolate_planar, nominal_calibration, planar_to_matrices, true_calibration,
@@ -117,6 +117,10 @@ class SimRun:
 
     # --- images -------------------------------------------------------------------------------
     @cached_property
+    def noise_bank(self) -> NoiseBank:
+        return NoiseBank(self.config.seed)
+
+    @cached_property
     def renderer(self) -> Renderer:
         return Renderer(self.world, self.camera.intrinsics)
 
@@ -125,7 +129,8 @@ class SimRun:
         r = renderer or self.renderer
         view = r.render(self.frame_T_world_camera[k])
         rng = np.random.default_rng([self.config.seed, _STREAM_FRAME, k])
-        depth = apply_depth_noise(view.depth_m, view.cos_incidence, self.camera, self.config.noise.depth, rng)
-        colour = apply_colour_noise(view.colour, self.config.noise.colour, rng)
+        bank = self.noise_bank
+        depth = apply_depth_noise(view.depth_m, view.cos_incidence, self.camera, self.config.noise.depth, rng, bank)
+        colour = apply_colour_noise(view.colour, self.config.noise.colour, rng, bank)
         raw = np.clip(np.rint(depth * TUM_DEPTH_SCALE), 0, 65535).astype(np.uint16)
         return RgbdFrame(int(self.stamp_ns(self.frame_times_s[k])), colour, raw, TUM_DEPTH_SCALE, self.camera.intrinsics, index=k)

@@ -53,15 +53,6 @@ def _hash01(cells: npt.NDArray[np.int32], salt: npt.NDArray[np.uint32]) -> npt.N
     return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / 16777216.0)
 
 
-def _cells(points: npt.NDArray[np.float32], flat_axis: npt.NDArray[np.int8], inv_size: npt.NDArray[np.float32]) -> npt.NDArray[np.int32]:
-    """Cell coordinates of points on surfaces; the coordinate along a face's normal is dropped so a
-    wall lying exactly on a cell boundary does not flicker between two cells."""
-    c = np.floor(points * inv_size[:, None]).astype(np.int32)
-    for axis in range(3):
-        c[flat_axis == axis, axis] = 0
-    return c
-
-
 class TriangleShader:
     """Colours hit points of a mesh: per-triangle material fields are gathered once per frame.
 
@@ -77,22 +68,28 @@ class TriangleShader:
         materials: tuple[Material, ...],
     ) -> None:
         mats = [materials[int(i)] for i in triangle_materials]
-        self.kind = np.array([_KINDS.index(m.kind) for m in mats], dtype=np.int8)
-        self.inv_cell = np.array([1.0 / m.cell_m for m in mats], dtype=np.float32)
-        self.inv_fine = np.array([1.0 / m.fine_cell_m for m in mats], dtype=np.float32)
-        self.amplitude = np.array([m.amplitude for m in mats], dtype=np.float32)
-        self.fine_amplitude = np.array([m.fine_amplitude for m in mats], dtype=np.float32)
-        self.salt = (np.array([m.salt for m in mats], dtype=np.uint64) * np.uint64(2654435761) % np.uint64(2**32)).astype(np.uint32)
         v = vertices[triangles].astype(np.float64)  # (T, 3, 3)
         n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         self.normals = n.astype(np.float32)
-        self.flat_axis = np.argmax(np.abs(n), axis=1).astype(np.int8)
+        # Cell scale per axis, 0 along the face's dominant normal axis: the coordinate across the
+        # surface is dropped, so a wall lying exactly on a cell boundary does not flicker.
+        keep = np.ones((len(mats), 3), dtype=np.float32)
+        keep[np.arange(len(mats)), np.argmax(np.abs(n), axis=1)] = 0.0
+        self.kind = np.array([_KINDS.index(m.kind) for m in mats], dtype=np.int8)
+        self.inv_cell = keep * np.array([1.0 / m.cell_m for m in mats], dtype=np.float32)[:, None]
+        self.inv_fine = keep * np.array([1.0 / m.fine_cell_m for m in mats], dtype=np.float32)[:, None]
+        self.amplitude = np.array([m.amplitude if m.kind != "plain" else 0.0 for m in mats], dtype=np.float32)
+        self.fine_amplitude = np.array([m.fine_amplitude if m.kind == "noise" else 0.0 for m in mats], dtype=np.float32)
+        self.salt = (np.array([m.salt for m in mats], dtype=np.uint64) * np.uint64(2654435761) % np.uint64(2**32)).astype(np.uint32)
         self.light = (_AMBIENT + (1.0 - _AMBIENT) * np.abs(n @ _LIGHT_DIR.astype(np.float64))).astype(np.float32)
         corners = vertex_colours[triangles]  # (T, 3 corners, 3)
         self.uniform = bool(np.all(np.abs(corners - corners[:, :1]).max(axis=(1, 2)) < 1e-6))
         self.corner_colours = np.ascontiguousarray(corners, dtype=np.float32)
         self.first_colour = np.ascontiguousarray(corners[:, 0], dtype=np.float32)
+        self._has_fine = bool(self.fine_amplitude.any())
+        self._has_checker = bool((self.kind == 2).any())
+        self._has_mosaic = bool((self.kind == 3).any())
 
     def base_colour(self, pid: npt.NDArray[np.intp], uv: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """Vertex colours interpolated at barycentric (u, v): c0 (1 - u - v) + c1 u + c2 v."""
@@ -103,29 +100,34 @@ class TriangleShader:
         return c[:, 0] * (np.float32(1.0) - w1 - w2) + c[:, 1] * w1 + c[:, 2] * w2
 
     def shade(self, points: npt.NDArray[np.float32], pid: npt.NDArray[np.intp], uv: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """Colour of the hit points (N, 3) float32 in [0, 1], world-frame ``points`` (N, 3) on triangles ``pid``."""
+        """Colour of the hit points (N, 3) float32 in [0, 1], world-frame ``points`` (N, 3) on triangles ``pid``.
+
+        Noise, checker and plain surfaces are computed for all pixels at once (plain has amplitude
+        0); only mosaic pixels are textured as a subset.
+        """
         rgb = self.base_colour(pid, uv)
-        kind = self.kind[pid]
         one, two = np.float32(1.0), np.float32(2.0)
-        for k in (1, 2, 3):
-            sel = np.nonzero(kind == k)[0]
-            if len(sel) == 0:
-                continue
-            tri = pid[sel]
-            p, fa, salt, amp = points[sel], self.flat_axis[tri], self.salt[tri], self.amplitude[tri]
-            cells = _cells(p, fa, self.inv_cell[tri])
-            if k == 1:  # noise
-                f = one + amp * (two * _hash01(cells, salt) - one)
-                famp = self.fine_amplitude[tri]
-                if famp.any():
-                    f += famp * (two * _hash01(_cells(p, fa, self.inv_fine[tri]), salt + np.uint32(1)) - one)
-                rgb[sel] *= f[:, None]
-            elif k == 2:  # checker
-                parity = (cells.sum(axis=1) & 1).astype(np.float32)
-                rgb[sel] *= (one + amp * (two * parity - one))[:, None]
-            else:  # mosaic
-                rand = np.stack([_hash01(cells, salt + np.uint32(j)) for j in range(3)], axis=1)
-                rgb[sel] = (one - amp)[:, None] * rgb[sel] + amp[:, None] * rand
-        rgb *= self.light[pid][:, None]
+        cells = np.floor(points * self.inv_cell[pid]).astype(np.int32)
+        salt = self.salt[pid]
+        amp = self.amplitude[pid]
+        kind = self.kind[pid]
+        signed = two * _hash01(cells, salt) - one
+        if self._has_checker:
+            parity = (cells.sum(axis=1) & 1).astype(np.float32)
+            signed = np.where(kind == 2, two * parity - one, signed)
+        f = one + amp * signed
+        if self._has_fine:
+            famp = self.fine_amplitude[pid]
+            fine = np.floor(points * self.inv_fine[pid]).astype(np.int32)
+            f += famp * (two * _hash01(fine, salt + np.uint32(1)) - one)
+        if self._has_mosaic:
+            mosaic = kind == 3
+            f[mosaic] = one
+            sel = np.nonzero(mosaic)[0]
+            c, sa, a = cells[sel], salt[sel], amp[sel][:, None]
+            rand = np.stack([_hash01(c, sa + np.uint32(j)) for j in range(3)], axis=1)
+            rgb[sel] = (one - a) * rgb[sel] + a * rand
+        f *= self.light[pid]
+        rgb *= f[:, None]
         np.clip(rgb, 0.0, 1.0, out=rgb)
         return rgb

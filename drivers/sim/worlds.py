@@ -85,10 +85,8 @@ def corridor() -> World:
     floor_col, end_door_col, side_door_col = (0.56, 0.54, 0.50), (0.30, 0.40, 0.56), (0.50, 0.33, 0.18)
     door_half_w, door_h = 0.45, 2.0
 
-    # floor and ceiling, including the floor of the two end recesses
+    # floor and ceiling (the door recesses carry their own floor)
     b.quad([(x0, -half_w, 0), (x1, -half_w, 0), (x1, half_w, 0), (x0, half_w, 0)], floor_col, floor_mat)
-    for xa, xb in ((0.0, x0), (x1, L)):
-        b.quad([(xa, -door_half_w, 0), (xb, -door_half_w, 0), (xb, door_half_w, 0), (xa, door_half_w, 0)], floor_col, floor_mat)
     b.quad([(x0, -half_w, H), (x0, half_w, H), (x1, half_w, H), (x1, -half_w, H)], (0.93, 0.93, 0.92), ceil_mat)
     # ceiling lights: flush panels of a slightly different shade every 4 m
     for xc in np.arange(2.5, x1 - 1.0, 4.0):
@@ -100,10 +98,12 @@ def corridor() -> World:
     side_doors_left = [(21.5, 22.5)]  # y = +half_w
     b.wall((x0, -half_w, 0), (1, 0, 0), x1 - x0, H, WHITE, wall_mat,
            openings=[(a - x0, c - x0, 0.0, 2.05) for a, c in side_doors_right], recess_m=0.12,
-           door_colour=side_door_col, door_material=door_mat, jamb_colour=(0.80, 0.80, 0.78))
+           door_colour=side_door_col, door_material=door_mat, jamb_colour=(0.80, 0.80, 0.78),
+           floor_colour=floor_col, floor_material=floor_mat)
     b.wall((x1, half_w, 0), (-1, 0, 0), x1 - x0, H, WHITE, wall_mat,
            openings=[(x1 - c, x1 - a, 0.0, 2.05) for a, c in side_doors_left], recess_m=0.12,
-           door_colour=side_door_col, door_material=door_mat, jamb_colour=(0.80, 0.80, 0.78))
+           door_colour=side_door_col, door_material=door_mat, jamb_colour=(0.80, 0.80, 0.78),
+           floor_colour=floor_col, floor_material=floor_mat)
     # skirting boards (10 cm high, 1.5 cm proud), broken at the side doors
     skirt_col, sk_h, sk_d = (0.72, 0.72, 0.70), 0.10, 0.015
     for y_wall, sign, doors in ((-half_w, 1.0, side_doors_right), (half_w, -1.0, side_doors_left)):
@@ -118,10 +118,12 @@ def corridor() -> World:
     # end walls with the recessed doors; door surfaces at x = 0 and x = L
     b.wall((x0, half_w, 0), (0, -1, 0), 2 * half_w, H, WHITE, wall_mat,
            openings=[(half_w - door_half_w, half_w + door_half_w, 0.0, door_h)], recess_m=end_recess,
-           door_colour=end_door_col, door_material=door_mat, jamb_colour=(0.78, 0.78, 0.76))
+           door_colour=end_door_col, door_material=door_mat, jamb_colour=(0.78, 0.78, 0.76),
+           floor_colour=floor_col, floor_material=floor_mat)
     b.wall((x1, -half_w, 0), (0, 1, 0), 2 * half_w, H, WHITE, wall_mat,
            openings=[(half_w - door_half_w, half_w + door_half_w, 0.0, door_h)], recess_m=end_recess,
-           door_colour=end_door_col, door_material=door_mat, jamb_colour=(0.78, 0.78, 0.76))
+           door_colour=end_door_col, door_material=door_mat, jamb_colour=(0.78, 0.78, 0.76),
+           floor_colour=floor_col, floor_material=floor_mat)
     # door handles
     b.box((0.0, -0.38, 0.98), (0.06, -0.26, 1.02), (0.75, 0.75, 0.78))
     b.box((L - 0.06, 0.26, 0.98), (L, 0.38, 1.02), (0.75, 0.75, 0.78))
@@ -182,7 +184,8 @@ def lab() -> World:
     b.quad([(0.5, 0.5, 0.001), (X - 0.5, 0.5, 0.001), (X - 0.5, Y - 0.5, 0.001), (0.5, Y - 0.5, 0.001)], (0.45, 0.5, 0.55), floor_fine)
     b.quad([(0, 0, H), (0, Y, H), (X, Y, H), (X, 0, H)], (0.9, 0.9, 0.88), Material("noise", cell_m=0.6, amplitude=0.05, salt=24))
     wall_cols = [(0.80, 0.75, 0.62), (0.62, 0.72, 0.80), (0.78, 0.66, 0.66), (0.68, 0.78, 0.64)]
-    b.wall((0, 0, 0), (1, 0, 0), X, H, wall_cols[0], wall_mat, openings=[(6.2, 7.2, 0.0, 2.05)], recess_m=0.12)
+    b.wall((0, 0, 0), (1, 0, 0), X, H, wall_cols[0], wall_mat, openings=[(6.2, 7.2, 0.0, 2.05)], recess_m=0.12,
+           floor_colour=(0.55, 0.5, 0.45), floor_material=floor_mat)
     b.wall((X, 0, 0), (0, 1, 0), Y, H, wall_cols[1], wall_mat)
     b.wall((X, Y, 0), (-1, 0, 0), X, H, wall_cols[2], wall_mat)
     b.wall((0, Y, 0), (0, -1, 0), Y, H, wall_cols[3], wall_mat)

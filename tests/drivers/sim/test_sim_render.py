@@ -51,14 +51,23 @@ def test_rendered_door_distance_adds_up_to_43_47_m(looking_along):
     assert measured == pytest.approx(43.47, abs=1e-3)
 
 
-def test_every_world_encloses_the_camera_path():
-    for name in ("corridor", "lab", "loop"):
-        w = make_world(name)
-        assert w.triangles.shape[1] == 3 and len(w.triangles) == len(w.triangle_materials)
-        assert w.vertex_colours.shape == w.vertices.shape
-        assert 0.0 <= w.vertex_colours.min() and w.vertex_colours.max() <= 1.0
-        mesh = w.to_open3d()
-        assert mesh.vertex.colors.shape[0] == len(w.vertices)
+@pytest.mark.parametrize("name", ["corridor", "lab", "loop"])
+def test_worlds_are_closed_along_their_scripts(name):
+    """Every ray from the scripted camera poses hits a surface: no cracks, no missing floor."""
+    from drivers.sim.config import NoiseConfig, SimConfig
+    from drivers.sim.run import SimRun
+
+    run = SimRun.plan(SimConfig(world=name, scale=0.25, noise=NoiseConfig.none()))
+    w = run.world
+    assert w.triangles.shape[1] == 3 and len(w.triangles) == len(w.triangle_materials)
+    assert w.vertex_colours.shape == w.vertices.shape
+    assert 0.0 <= w.vertex_colours.min() and w.vertex_colours.max() <= 1.0
+    assert w.to_open3d().vertex.colors.shape[0] == len(w.vertices)
+    for k in range(0, run.n_frames, 40):
+        view = run.renderer.render(run.frame_T_world_camera[k])
+        assert (view.depth_m > 0).all(), f"frame {k} of {name} sees a hole in the world"
+        # the camera stays inside free space: nothing closer than 0.2 m fills the view
+        assert np.median(view.depth_m) > 0.5
 
 
 def test_camera_models_match_the_sensor_facts():
