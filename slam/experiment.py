@@ -1,0 +1,184 @@
+"""The fusion experiment of the original thesis (Table 7.1), as plain functions.
+
+One recorded run is mapped in four modes -- ``visual`` (constant-velocity prior, vision
+only), ``wheel`` (dead reckoning), ``fused`` (the error-state EKF) and ``thesis`` (three 1-D
+Kalman filters forced every N frames) -- and each is scored by the corridor length measured
+in its mesh (door plane to door plane), the trajectory-based length, ATE and lost frames.
+Reading the data and running the engine is the caller's business (``app/commands/experiment``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from slam.evaluation import ate
+from slam.fusion import FusionConfig
+from slam.measure import door_distance, length_error_pct
+from slam.motion import ConstantVelocityPrior, MotionPrior
+from slam.priors import FusedPrior, ThesisPrior, WheelPrior
+from slam.trajectory_io import Trajectory
+from slam.wheel_odometry import WheelCalibration
+
+MODES = ("visual", "wheel", "fused", "thesis")
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What a user of the robot knows: nominal wheel calibration and sensor mounts."""
+
+    calibration: WheelCalibration
+    T_base_camera: npt.NDArray[np.float64]
+    T_base_imu: npt.NDArray[np.float64]
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "Rig":
+        import yaml
+
+        d = yaml.safe_load(Path(path).read_text()) or {}
+        return cls(
+            WheelCalibration.from_yaml(path),
+            np.asarray(d.get("T_base_camera", np.eye(4)), dtype=np.float64),
+            np.asarray(d.get("T_base_imu", np.eye(4)), dtype=np.float64),
+        )
+
+
+def make_prior(
+    mode: str,
+    rig: Rig | None,
+    T_world_camera0: npt.NDArray[np.float64] | None = None,
+    fusion_config: FusionConfig | None = None,
+    force_every: int = 2,
+) -> MotionPrior:
+    """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` runs on vision + IMU."""
+    T0 = np.eye(4) if T_world_camera0 is None else T_world_camera0
+    if mode == "visual":
+        return ConstantVelocityPrior(T0)
+    if rig is None:
+        if mode != "fused":
+            raise ValueError(f"mode {mode!r} needs wheel odometry; this recording has none")
+        return FusedPrior(None, np.eye(4), np.eye(4), T0, fusion_config, use_wheels=False)
+    if mode == "wheel":
+        return WheelPrior(rig.calibration, rig.T_base_camera, T0)
+    if mode == "fused":
+        cfg = fusion_config or FusionConfig(wheel_noise_per_sqrt_m=rig.calibration.noise_per_sqrt_m)
+        return FusedPrior(rig.calibration, rig.T_base_camera, rig.T_base_imu, T0, cfg)
+    if mode == "thesis":
+        return ThesisPrior(rig.calibration, rig.T_base_camera, T0, force_every=force_every)
+    raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
+
+
+def trajectory_length_m(traj: Trajectory) -> float:
+    """Horizontal distance between the first and the last camera position (start door to end door)."""
+    p = traj.positions
+    return float(np.linalg.norm(p[-1, :2] - p[0, :2]))
+
+
+def score_mode(
+    est: Trajectory,
+    gt: Trajectory,
+    mesh_vertices: npt.NDArray[np.float64] | None,
+    doors: tuple[npt.ArrayLike, npt.ArrayLike] | None,
+    true_length_m: float | None,
+    lost_frames: int,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Table 7.1's columns for one mode, plus ATE and the trajectory-based length."""
+    row: dict[str, Any] = {"lost_frames": int(lost_frames)}
+    row["ate_rmse_m"] = float(ate(gt, est, align=True).rmse)
+    L_est, L_gt = trajectory_length_m(est), trajectory_length_m(gt)
+    row["trajectory_length_m"] = L_est
+    row["trajectory_length_error_pct"] = length_error_pct(L_est, L_gt)
+    if mesh_vertices is not None and doors is not None and true_length_m is not None:
+        try:
+            L, fa, fb = door_distance(mesh_vertices, doors[0], doors[1])
+            row["length_m"] = L
+            row["length_error_pct"] = length_error_pct(L, true_length_m)
+            row["door_planes"] = {"a_centre": fa.centre.tolist(), "b_centre": fb.centre.tolist(), "rms_m": [fa.rms_m, fb.rms_m]}
+        except ValueError as e:
+            row["length_m"] = None
+            row["length_error_pct"] = None
+            row["length_note"] = str(e)
+    if extra:
+        row.update(extra)
+    return row
+
+
+def error_along_distance(est: Trajectory, gt: Trajectory) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Distance travelled (ground truth) and position error of each frame, after ATE alignment."""
+    a = ate(gt, est, align=True)
+    T = a.T_ref_est if hasattr(a, "T_ref_est") else np.eye(4)
+    p_est = (np.asarray(T)[:3, :3] @ est.positions.T).T + np.asarray(T)[:3, 3]
+    p_gt = gt.positions
+    n = min(len(p_est), len(p_gt))
+    d = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_gt[:n], axis=0), axis=1))])
+    return d, np.linalg.norm(p_est[:n] - p_gt[:n], axis=1)
+
+
+def table_markdown(rows: dict[str, dict[str, Any]], true_length_m: float | None, title: str) -> str:
+    """Table 7.1 side by side with this run."""
+    thesis = {"visual": (42.30, 2.70), "wheel": (43.02, 1.04), "fused": (43.29, 0.41)}
+    lines = [
+        f"# {title}",
+        "",
+        "| mode | mesh length [m] | error [%] | trajectory error [%] | ATE RMSE [m] | lost frames | thesis length [m] | thesis error [%] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for m, r in rows.items():
+        L = r.get("length_m")
+        e = r.get("length_error_pct")
+        th = thesis.get(m)
+        lines.append(
+            f"| {m} | {'-' if L is None else f'{L:.3f}'} | {'-' if e is None else f'{e:+.3f}'} | "
+            f"{r['trajectory_length_error_pct']:+.3f} | {r['ate_rmse_m']:.4f} | {r['lost_frames']} | "
+            f"{'-' if th is None else th[0]} | {'-' if th is None else th[1]} |"
+        )
+    if true_length_m is not None:
+        lines.append(f"| ground truth | {true_length_m:.2f} | - | - | - | - | 43.47 | - |")
+    return "\n".join(lines) + "\n"
+
+
+def write_plots(out_dir: Path, gt: Trajectory, trajectories: dict[str, Trajectory]) -> list[str]:
+    """Top-down trajectories against ground truth, and error against distance travelled (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig, ax = plt.subplots(figsize=(12, 4))
+    ax.plot(gt.positions[:, 0], gt.positions[:, 1], "k-", lw=2, label="ground truth")
+    for m, t in trajectories.items():
+        ax.plot(t.positions[:, 0], t.positions[:, 1], lw=1, label=m)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend()
+    ax.set_title("camera trajectories, top view (world frame)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "trajectories_top.png", dpi=110)
+    plt.close(fig)
+    files.append("trajectories_top.png")
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for m, t in trajectories.items():
+        d, e = error_along_distance(t, gt)
+        ax.plot(d, e, lw=1, label=m)
+    ax.set_xlabel("distance travelled [m]")
+    ax.set_ylabel("position error after alignment [m]")
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "error_vs_distance.png", dpi=110)
+    plt.close(fig)
+    files.append("error_vs_distance.png")
+    return files
+
+
+def write_results(out_dir: Path, rows: dict[str, dict[str, Any]], meta: dict[str, Any], markdown: str) -> None:
+    (out_dir / "experiment.json").write_text(json.dumps({"modes": rows, **meta}, indent=2, default=float))
+    (out_dir / "experiment.md").write_text(markdown)

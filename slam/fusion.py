@@ -1,0 +1,540 @@
+"""Error-state extended Kalman filter fusing wheel odometry, gyro, accelerometer, dense visual
+tracking and external poses.
+
+Nominal state (what the filter believes)::
+
+    p      (3)  position of base_link in the world
+    R      (3x3) orientation of base_link in the world, R = R_world_base
+    v      (3)  velocity in the world (drives the constant-velocity model of a hand-held rig)
+    w      (3)  angular velocity in base_link
+    s      (1)  wheel scale: true travel = s * nominal travel (both wheels)
+    k      (1)  track width scale: true track = k * nominal track
+    bg     (3)  gyro bias in base_link (rad/s)
+    pc, Rc      a clone of the base pose at the reference (key) frame (stochastic cloning)
+
+Error state (23): dp 0:3, dth 3:6 (world-frame rotation error, R = Exp(dth) R_hat),
+dv 6:9, dw 9:12, ds 12, dk 13, dbg 14:17, dpc 17:20, dthc 20:23.
+
+Prediction
+  * with wheel travel: the mid-point model (eq. 6.18 of the original thesis) driven by
+    s * nominal travel and the track k * b; when the gyro covers the same interval its
+    yaw increment and the wheels' yaw increment are combined by inverse variance, and
+    their difference -- statistically independent of that combination -- is a scalar
+    measurement of (s, k, bg_z). Roll and pitch increments come from the gyro.
+  * without wheel travel: constant velocity (v, w), rotation from the gyro if present.
+Updates
+  * visual tracking as a relative pose between the reference frame (the clone: the pose
+    the map around it was built with) and the current frame, covariance = inflation * inverse information, projected onto the
+    information matrix's well-constrained eigen-directions, chi-square gated;
+  * absolute poses of base_link / camera / imu in a named frame (external poses);
+  * gravity direction from the accelerometer (roll, pitch), gated.
+
+The covariance arithmetic is filterpy's (``filterpy.kalman.predict`` / ``update``, the
+update in Joseph form so that P stays symmetric positive definite).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+from scipy.stats import chi2
+
+from slam.types import InputError
+
+N = 23
+IP, ITH, IV, IW, IS, IK, IBG, ICP, ICT = (
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 9),
+    slice(9, 12),
+    12,
+    13,
+    slice(14, 17),
+    slice(17, 20),
+    slice(20, 23),
+)
+GRAVITY = 9.80665
+
+
+# -- small SO(3) helpers ---------------------------------------------------------------------
+def skew(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    x, y, z = np.asarray(a, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def so3_exp(phi: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    phi = np.asarray(phi, dtype=np.float64)
+    th = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if th < 1e-9:
+        return np.eye(3) + K
+    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
+
+
+def so3_log(R: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    c = max(-1.0, min(1.0, 0.5 * (np.trace(R) - 1.0)))
+    th = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-9:
+        return 0.5 * v
+    if math.pi - th < 1e-6:
+        # near pi: axis from the symmetric part
+        A = 0.5 * (R + np.eye(3))
+        axis = A[:, int(np.argmax(np.diag(A)))]
+        axis = axis / np.linalg.norm(axis)
+        return th * axis
+    return th / (2.0 * math.sin(th)) * v
+
+
+def pose_local(T: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(tx, ty, tz, rx, ry, rz) of a small relative pose: translation and rotation vector."""
+    return np.concatenate([T[:3, 3], so3_log(T[:3, :3])])
+
+
+def make_T(R: npt.NDArray[np.float64], p: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def _orthonormalise(R: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    U, _, Vt = np.linalg.svd(R)
+    Rn = U @ Vt
+    if np.linalg.det(Rn) < 0:
+        U[:, -1] *= -1
+        Rn = U @ Vt
+    return Rn
+
+
+# -- configuration ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FusionConfig:
+    """Noise model and gates of the fusion filter (units in the names)."""
+
+    # wheels
+    wheel_noise_per_sqrt_m: float = 0.002  # std of one wheel's travel error per sqrt(metre)
+    lateral_slip_per_sqrt_m: float = 0.001
+    vertical_per_sqrt_m: float = 0.0005
+    tilt_rad_per_sqrt_m: float = 0.0005  # roll/pitch change per sqrt(metre) when no gyro says otherwise
+    scale_walk_per_sqrt_m: float = 1e-6
+    track_walk_per_sqrt_m: float = 1e-6
+    # gyro
+    gyro_noise_rad_s_sqrt_hz: float = 2.4e-4
+    gyro_bias_walk_rad_s_sqrt_s: float = 2e-5
+    # accelerometer (gravity direction)
+    accel_noise_m_s2: float = 0.05
+    accel_motion_m_s2: float = 0.3  # unmodelled acceleration allowance
+    accel_norm_gate_m_s2: float = 1.0
+    # constant-velocity model (no wheels)
+    accel_random_walk_m_s2_sqrt_hz: float = 2.0
+    angular_accel_rad_s2_sqrt_hz: float = 4.0
+    # initial uncertainty
+    init_pose_sigma_m: float = 1e-4
+    init_rot_sigma_rad: float = 1e-4
+    init_velocity_sigma_m_s: float = 0.5
+    init_angular_velocity_sigma_rad_s: float = 1.0
+    init_scale_sigma: float = 0.01
+    init_track_sigma: float = 0.03
+    init_gyro_bias_sigma_rad_s: float = 0.01
+    # visual measurement
+    visual_inflation: float = 4.0  # covariance = inflation * inverse(information)
+    visual_min_information: float = 100.0  # keep eigen-directions with at least this information (1/m^2, 1/rad^2)
+    visual_min_normalised: float = 0.0  # extra floor relative to the largest eigenvalue
+    gate_probability: float = 0.9999
+    # external poses
+    pose_gate_probability: float = 0.99999
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FusionConfig":
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise InputError(f"unknown fusion setting ({e}); see slam.fusion.FusionConfig for the names") from e
+
+
+@dataclass
+class UpdateReport:
+    """What an update did: accepted or why not, its Mahalanobis distance and dimension."""
+
+    accepted: bool
+    mahalanobis2: float = 0.0
+    dof: int = 0
+    reason: str = ""
+
+
+@dataclass
+class FilterState:
+    """Everything the filter holds; ``copy()`` makes an independent checkpoint."""
+
+    t_ns: int
+    p: npt.NDArray[np.float64]
+    R: npt.NDArray[np.float64]
+    v: npt.NDArray[np.float64]
+    w: npt.NDArray[np.float64]
+    s: float
+    k: float
+    bg: npt.NDArray[np.float64]
+    pc: npt.NDArray[np.float64]
+    Rc: npt.NDArray[np.float64]
+    P: npt.NDArray[np.float64]
+    distance_m: float = 0.0
+
+    def copy(self) -> "FilterState":
+        return FilterState(
+            self.t_ns, self.p.copy(), self.R.copy(), self.v.copy(), self.w.copy(), self.s, self.k,
+            self.bg.copy(), self.pc.copy(), self.Rc.copy(), self.P.copy(), self.distance_m,
+        )
+
+
+class FusionFilter:
+    """The error-state EKF. Geometry: ``T_base_camera`` and ``T_base_imu`` are fixed mounts."""
+
+    def __init__(
+        self,
+        T_world_base0: npt.NDArray[np.float64],
+        t0_ns: int,
+        track_width_m: float,
+        T_base_camera: npt.NDArray[np.float64] | None = None,
+        T_base_imu: npt.NDArray[np.float64] | None = None,
+        config: FusionConfig | None = None,
+    ) -> None:
+        self.cfg = config or FusionConfig()
+        if not (track_width_m > 0):
+            raise InputError(f"track width must be positive metres, got {track_width_m}")
+        self.b = float(track_width_m)
+        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
+        self.T_base_imu = np.eye(4) if T_base_imu is None else np.asarray(T_base_imu, dtype=np.float64)
+        c = self.cfg
+        T0 = np.asarray(T_world_base0, dtype=np.float64)
+        P = np.zeros((N, N))
+        d = np.zeros(N)
+        d[IP] = c.init_pose_sigma_m**2
+        d[ITH] = c.init_rot_sigma_rad**2
+        d[IV] = c.init_velocity_sigma_m_s**2
+        d[IW] = c.init_angular_velocity_sigma_rad_s**2
+        d[IS] = c.init_scale_sigma**2
+        d[IK] = c.init_track_sigma**2
+        d[IBG] = c.init_gyro_bias_sigma_rad_s**2
+        P[np.diag_indices(N)] = d
+        self.x = FilterState(
+            int(t0_ns), T0[:3, 3].copy(), T0[:3, :3].copy(), np.zeros(3), np.zeros(3), 1.0, 1.0,
+            np.zeros(3), T0[:3, 3].copy(), T0[:3, :3].copy(), P,
+        )
+        self._clone()
+
+    # -- views -----------------------------------------------------------------------------
+    @property
+    def P(self) -> npt.NDArray[np.float64]:
+        return self.x.P
+
+    @property
+    def t_ns(self) -> int:
+        return self.x.t_ns
+
+    @property
+    def T_world_base(self) -> npt.NDArray[np.float64]:
+        return make_T(self.x.R, self.x.p)
+
+    @property
+    def T_world_camera(self) -> npt.NDArray[np.float64]:
+        return self.T_world_base @ self.T_base_camera
+
+    @property
+    def wheel_scale(self) -> float:
+        return self.x.s
+
+    @property
+    def track_scale(self) -> float:
+        return self.x.k
+
+    @property
+    def gyro_bias(self) -> npt.NDArray[np.float64]:
+        return self.x.bg.copy()
+
+    def checkpoint(self) -> FilterState:
+        return self.x.copy()
+
+    def restore(self, state: FilterState) -> None:
+        self.x = state.copy()
+
+    # -- machinery -------------------------------------------------------------------------
+    def _propagate(self, F: npt.NDArray[np.float64], Q: npt.NDArray[np.float64]) -> None:
+        _, P = kf_predict(np.zeros(N), self.x.P, F=F, Q=Q)
+        self.x.P = 0.5 * (P + P.T)
+
+    def _update(
+        self, y: npt.NDArray[np.float64], H: npt.NDArray[np.float64], Rm: npt.NDArray[np.float64], gate_p: float | None
+    ) -> tuple[UpdateReport, npt.NDArray[np.float64] | None]:
+        """Gate and apply y = H dx + noise; returns the report and the error-state correction."""
+        S = H @ self.x.P @ H.T + Rm
+        S = 0.5 * (S + S.T)
+        try:
+            m2 = float(y @ np.linalg.solve(S, y))
+        except np.linalg.LinAlgError:
+            return UpdateReport(False, math.inf, len(y), "singular innovation covariance"), None
+        if gate_p is not None and m2 > chi2.ppf(gate_p, len(y)):
+            return UpdateReport(False, m2, len(y), "rejected by chi-square gate"), None
+        dx, P = kf_update(np.zeros(N), self.x.P, y, Rm, H)
+        self.x.P = 0.5 * (P + P.T)
+        self._inject(np.asarray(dx).reshape(N))
+        return UpdateReport(True, m2, len(y)), dx
+
+    def _inject(self, dx: npt.NDArray[np.float64]) -> None:
+        x = self.x
+        x.p = x.p + dx[IP]
+        x.R = _orthonormalise(so3_exp(dx[ITH]) @ x.R)
+        x.v = x.v + dx[IV]
+        x.w = x.w + dx[IW]
+        x.s = x.s + dx[IS]
+        x.k = x.k + dx[IK]
+        x.bg = x.bg + dx[IBG]
+        # The clone's nominal value is not moved: it stays the pose the reference frame was
+        # integrated into the map with, which is what tracking's relative pose is measured from;
+        # its covariance (the reference's uncertainty) is updated as usual.
+
+    def _clone(self) -> None:
+        """Copy the current base pose (and its covariance) into the clone slot."""
+        x = self.x
+        x.pc, x.Rc = x.p.copy(), x.R.copy()
+        J = np.eye(N)
+        J[ICP, :] = 0.0
+        J[ICT, :] = 0.0
+        J[ICP, IP] = np.eye(3)
+        J[ICT, ITH] = np.eye(3)
+        P = J @ x.P @ J.T
+        x.P = 0.5 * (P + P.T)
+
+    def set_reference(self) -> None:
+        """The current base pose becomes the reference (the clone) of the following visual updates."""
+        self._clone()
+
+    # -- prediction ------------------------------------------------------------------------
+    def _wheel_increment(
+        self, s: float, k: float, bg: npt.NDArray[np.float64], dl: float, dr: float,
+        gyro: npt.NDArray[np.float64] | None, dt: float, wgt: float, n: npt.NDArray[np.float64],
+    ) -> npt.NDArray[np.float64]:
+        """(t_b (3), phi (3)) of one wheel step as a function of the calibration states and noises.
+
+        n = (n_left, n_right, n_gx, n_gy, n_gz, n_lateral, n_vertical, n_roll, n_pitch)."""
+        dl_t, dr_t = s * (dl + n[0]), s * (dr + n[1])
+        ds = 0.5 * (dl_t + dr_t)
+        dphi_w = (dr_t - dl_t) / (k * self.b)
+        if gyro is not None:
+            g = gyro - bg * dt + n[2:5]
+            phi = np.array([g[0], g[1], wgt * g[2] + (1.0 - wgt) * dphi_w])
+        else:
+            phi = np.array([n[7], n[8], dphi_w])
+        h = 0.5 * phi[2]
+        t_b = np.array([ds * math.cos(h), ds * math.sin(h) + n[5], n[6]])
+        return np.concatenate([t_b, phi])
+
+    def predict_wheels(
+        self, t1_ns: int, dl_m: float, dr_m: float, gyro_rad: npt.NDArray[np.float64] | None = None
+    ) -> UpdateReport | None:
+        """Advance to t1 by one wheel step of nominal travel (dl, dr) metres.
+
+        gyro_rad: the gyro's integrated rotation over the same interval in base_link (raw, bias included).
+        Returns the report of the wheel/gyro yaw consistency update when the gyro was given.
+        """
+        c, x = self.cfg, self.x
+        dt = max((t1_ns - x.t_ns) * 1e-9, 1e-6)
+        travel = 0.5 * (abs(dl_m) + abs(dr_m))
+        var_wheel = c.wheel_noise_per_sqrt_m**2 * (abs(dl_m) + abs(dr_m) + 1e-6)
+        var_wyaw = var_wheel / self.b**2  # (var_left + var_right) / b^2 through (dr - dl) / b
+        var_gyro = c.gyro_noise_rad_s_sqrt_hz**2 * dt
+        wgt = var_wyaw / (var_wyaw + var_gyro) if gyro_rad is not None else 0.0
+        n0 = np.zeros(9)
+        f0 = self._wheel_increment(x.s, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0)
+        # numerical Jacobians of the increment w.r.t. (s, k, bg) and the noises
+        eps = 1e-7
+        Js = (self._wheel_increment(x.s + eps, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
+        Jk = (self._wheel_increment(x.s, x.k + eps, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
+        Jbg = np.zeros((6, 3))
+        for i in range(3):
+            e = np.zeros(3)
+            e[i] = eps
+            Jbg[:, i] = (self._wheel_increment(x.s, x.k, x.bg + e, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
+        Jn = np.zeros((6, 9))
+        for i in range(9):
+            e = np.zeros(9)
+            e[i] = eps
+            Jn[:, i] = (self._wheel_increment(x.s, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, e) - f0) / eps
+        qn = np.array(
+            [
+                c.wheel_noise_per_sqrt_m**2 * (abs(dl_m) + 1e-6),
+                c.wheel_noise_per_sqrt_m**2 * (abs(dr_m) + 1e-6),
+                var_gyro, var_gyro, var_gyro,
+                c.lateral_slip_per_sqrt_m**2 * (travel + 1e-6),
+                c.vertical_per_sqrt_m**2 * (travel + 1e-6),
+                c.tilt_rad_per_sqrt_m**2 * (travel + 1e-6),
+                c.tilt_rad_per_sqrt_m**2 * (travel + 1e-6),
+            ]
+        )
+        t_b, phi = f0[:3], f0[3:]
+        R0 = x.R
+        R1 = _orthonormalise(R0 @ so3_exp(phi))
+        F = np.eye(N)
+        F[IP, ITH] = -skew(R0 @ t_b)
+        A = np.zeros((6, N))  # increment (t_b, phi) w.r.t. the error state
+        A[:, IS] = Js
+        A[:, IK] = Jk
+        A[:, IBG] = Jbg
+        F[IP, :] += R0 @ A[:3]
+        F[ITH, :] += R1 @ A[3:]
+        F[IV, :] = 0.0
+        F[IW, :] = 0.0
+        G = np.zeros((N, 9))
+        G[IP] = R0 @ Jn[:3]
+        G[ITH] = R1 @ Jn[3:]
+        Q = G @ np.diag(qn) @ G.T
+        Q[IV, IV] += np.eye(3) * c.init_velocity_sigma_m_s**2
+        Q[IW, IW] += np.eye(3) * c.init_angular_velocity_sigma_rad_s**2
+        Q[IS, IS] += c.scale_walk_per_sqrt_m**2 * (travel + 1e-6)
+        Q[IK, IK] += c.track_walk_per_sqrt_m**2 * (travel + 1e-6)
+        Q[IBG, IBG] += np.eye(3) * c.gyro_bias_walk_rad_s_sqrt_s**2 * dt
+        self._propagate(F, Q)
+        x.p = x.p + R0 @ t_b
+        x.R = R1
+        x.v = R0 @ t_b / dt
+        x.w = phi / dt
+        x.t_ns = int(t1_ns)
+        x.distance_m += travel * x.s
+        if gyro_rad is None:
+            return None
+        # the gyro's and the wheels' yaw increments must agree: 0 = (g_z - bg_z dt) - s (dr - dl) / (k b)
+        dphi_w = x.s * (dr_m - dl_m) / (x.k * self.b)
+        h = (gyro_rad[2] - x.bg[2] * dt) - dphi_w
+        H = np.zeros((1, N))
+        H[0, IBG.start + 2] = -dt
+        H[0, IS] = -dphi_w / x.s
+        H[0, IK] = dphi_w / x.k
+        return self._update(np.array([-h]), H, np.array([[var_wyaw + var_gyro]]), gate_p=None)[0]
+
+    def predict_constant_velocity(self, t1_ns: int, gyro_rad: npt.NDArray[np.float64] | None = None) -> None:
+        """Advance to t1 with the constant-velocity model; rotation from the gyro when given (base_link, raw)."""
+        c, x = self.cfg, self.x
+        dt = (t1_ns - x.t_ns) * 1e-9
+        if dt <= 0:
+            return
+        F = np.eye(N)
+        F[IP, IV] = np.eye(3) * dt
+        Q = np.zeros((N, N))
+        Q[IV, IV] = np.eye(3) * c.accel_random_walk_m_s2_sqrt_hz**2 * dt
+        Q[IP, IP] = np.eye(3) * c.accel_random_walk_m_s2_sqrt_hz**2 * dt**3 / 3.0
+        Q[IP, IV] = Q[IV, IP] = np.eye(3) * c.accel_random_walk_m_s2_sqrt_hz**2 * dt**2 / 2.0
+        if gyro_rad is not None:
+            phi = np.asarray(gyro_rad) - x.bg * dt
+            R1 = _orthonormalise(x.R @ so3_exp(phi))
+            F[ITH, IBG] = -R1 * dt
+            Q[ITH, ITH] = np.eye(3) * c.gyro_noise_rad_s_sqrt_hz**2 * dt
+            Q[IBG, IBG] = np.eye(3) * c.gyro_bias_walk_rad_s_sqrt_s**2 * dt
+            w_new = phi / dt
+        else:
+            phi = x.w * dt
+            R1 = _orthonormalise(x.R @ so3_exp(phi))
+            F[ITH, IW] = R1 * dt
+            Q[IW, IW] = np.eye(3) * c.angular_accel_rad_s2_sqrt_hz**2 * dt
+            Q[ITH, ITH] = np.eye(3) * c.angular_accel_rad_s2_sqrt_hz**2 * dt**3 / 3.0
+            w_new = x.w
+        self._propagate(F, Q)
+        x.p = x.p + x.v * dt
+        x.R = R1
+        x.w = w_new
+        x.t_ns = int(t1_ns)
+
+    # -- measurements ----------------------------------------------------------------------
+    def _pose_jacobian(self, T_base_child: npt.NDArray[np.float64], at_clone: bool = False) -> npt.NDArray[np.float64]:
+        """d local(inv(T_child_hat) T_child(dx)) / d(dp, dth) for a child frame fixed on the base (6x6)."""
+        R_wb = self.x.Rc if at_clone else self.x.R
+        R_wc = R_wb @ T_base_child[:3, :3]
+        a = R_wb @ T_base_child[:3, 3]
+        J = np.zeros((6, 6))
+        J[:3, :3] = R_wc.T
+        J[:3, 3:] = -R_wc.T @ skew(a)
+        J[3:, 3:] = R_wc.T
+        return J
+
+    def update_relative_camera(
+        self,
+        delta_meas: npt.NDArray[np.float64],
+        information: npt.NDArray[np.float64],
+        degenerate_directions: npt.NDArray[np.float64] | None = None,
+    ) -> UpdateReport:
+        """Visual update: ``delta_meas`` = inv(T_world_camera at the clone) @ T_world_camera tracked.
+
+        information: (6, 6) in (tx, ty, tz, rx, ry, rz), of the tracked pose's correction in its
+        camera frame. Only eigen-directions with enough information are used; directions the
+        tracker reported degenerate (unit 6-vectors) are dropped as well.
+        """
+        c, x = self.cfg, self.x
+        Lam = 0.5 * (np.asarray(information, dtype=np.float64) + np.asarray(information, dtype=np.float64).T)
+        if not np.all(np.isfinite(Lam)):
+            return UpdateReport(False, reason="information matrix not finite")
+        vals, vecs = np.linalg.eigh(Lam)
+        keep = vals >= max(c.visual_min_information, c.visual_min_normalised * max(vals.max(), 0.0))
+        if degenerate_directions is not None and len(degenerate_directions):
+            D = np.asarray(degenerate_directions, dtype=np.float64).reshape(-1, 6)
+            overlap = np.abs(vecs.T @ D.T).max(axis=1)
+            keep &= overlap < 0.5
+        if not keep.any():
+            return UpdateReport(False, reason="no constrained direction")
+        U = vecs[:, keep]
+        Tbc = self.T_base_camera
+        T_cam_hat = self.T_world_camera
+        T_clone_cam = make_T(x.Rc, x.pc) @ Tbc
+        T_meas = T_clone_cam @ np.asarray(delta_meas, dtype=np.float64)
+        r0 = pose_local(np.linalg.inv(T_cam_hat) @ T_meas)
+        H = np.zeros((6, N))
+        H[:, 0:6] = self._pose_jacobian(Tbc)
+        # d r / d clone: the measured pose moves with the clone
+        R_wc = T_cam_hat[:3, :3]
+        d = T_meas[:3, 3] - x.pc
+        Hc = np.zeros((6, 6))
+        Hc[:3, :3] = R_wc.T
+        Hc[:3, 3:] = -R_wc.T @ skew(d)
+        Hc[3:, 3:] = R_wc.T
+        H[:, 17:23] = -Hc
+        y = U.T @ r0
+        Hp = U.T @ H
+        Rm = np.diag(c.visual_inflation / vals[keep])
+        return self._update(y, Hp, Rm, c.gate_probability)[0]
+
+    def update_pose(
+        self, T_world_child: npt.NDArray[np.float64], covariance: npt.NDArray[np.float64], T_base_child: npt.NDArray[np.float64]
+    ) -> UpdateReport:
+        """Absolute pose of a frame fixed on the base (camera, imu, base_link) in the world."""
+        T_hat = self.T_world_base @ T_base_child
+        r0 = pose_local(np.linalg.inv(T_hat) @ np.asarray(T_world_child, dtype=np.float64))
+        H = np.zeros((6, N))
+        H[:, 0:6] = self._pose_jacobian(T_base_child)
+        C = np.asarray(covariance, dtype=np.float64)
+        C = 0.5 * (C + C.T) + np.eye(6) * 1e-12
+        return self._update(r0, H, C, self.cfg.pose_gate_probability)[0]
+
+    def update_gravity(self, accel_imu: npt.NDArray[np.float64], spread_m_s2: float = 0.0) -> UpdateReport:
+        """Roll and pitch from the mean specific force (IMU frame), when it is close to gravity alone."""
+        c = self.cfg
+        a = np.asarray(accel_imu, dtype=np.float64)
+        if abs(np.linalg.norm(a) - GRAVITY) > c.accel_norm_gate_m_s2:
+            return UpdateReport(False, reason="accelerating: |a| far from g")
+        R_wi = self.x.R @ self.T_base_imu[:3, :3]
+        g_w = np.array([0.0, 0.0, GRAVITY])
+        h = R_wi.T @ g_w
+        H = np.zeros((3, N))
+        H[:, ITH] = R_wi.T @ skew(g_w)
+        var = c.accel_noise_m_s2**2 + c.accel_motion_m_s2**2 + spread_m_s2**2
+        return self._update(a - h, H, np.eye(3) * var, c.gate_probability)[0]
+
+    def with_config(self, **changes: float) -> "FusionFilter":
+        """This filter with some settings changed (shares no state)."""
+        f = object.__new__(FusionFilter)
+        f.__dict__.update(self.__dict__)
+        f.cfg = replace(self.cfg, **changes)
+        f.x = self.x.copy()
+        return f

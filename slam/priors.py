@@ -1,0 +1,495 @@
+"""Motion priors that use wheel odometry, IMU and external poses (see ``slam.motion.MotionPrior``).
+
+* :class:`FusedPrior`  -- the error-state EKF of ``slam.fusion``: ``predict`` is the filter's
+  predicted camera pose (tracking's initial guess), ``correct`` feeds the visual relative
+  pose and returns the fused camera pose, the pose the frame is integrated with.
+* :class:`WheelPrior`  -- dead reckoning alone; vision is ignored.
+* :class:`ThesisPrior` -- the original thesis's method: three independent 1-D Kalman filters
+  on x, y and yaw, the fused pose forced into mapping every N frames.
+
+Late data (a sample older than the filter's time) and wheel travel that was extrapolated
+because the next tick sample had not arrived yet are handled by re-filtering: the prior
+keeps a checkpoint of the filter after each of the last ``history_frames`` frames with that
+frame's visual measurement, rolls back to the newest checkpoint before the late sample and
+replays. Poses already returned (integrated into the map) are not changed; only the
+current estimate benefits. Samples older than the history are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from filterpy.kalman import KalmanFilter
+
+from slam.fusion import FilterState, FusionConfig, FusionFilter, make_T, so3_exp
+from slam.motion import ConstantVelocityPrior
+from slam.sync import SensorSync
+from slam.types import ImuSample, InputError, PoseStamped, TrackingResult, WheelTicks
+from slam.wheel_odometry import WheelCalibration, planar_step
+
+_CV_STEP_NS = 20_000_000  # longest constant-velocity step when no wheel data covers an interval
+
+
+@dataclass
+class _FrameRecord:
+    stamp_ns: int
+    delta: npt.NDArray[np.float64] | None  # inv(T_reference_integrated) @ T_tracked, camera frame
+    information: npt.NDArray[np.float64] | None
+    degenerate: npt.NDArray[np.float64] | None
+    state_after: FilterState | None = None
+    new_reference: bool = True
+
+
+class _PriorCounters:
+    def __init__(self) -> None:
+        self.frames = 0
+        self.lost_frames = 0  # frames integrated with no measurement from any sensor
+        self.tracking_lost = 0  # frames where tracking reported lost
+        self.rejected = 0  # visual updates refused by the gate or without constrained directions
+        self.lost_spans: list[tuple[int, int]] = []  # (first, last) frame index of tracking-lost/rejected runs
+
+    def mark_visual_failure(self, index: int) -> None:
+        if self.lost_spans and self.lost_spans[-1][1] == index - 1:
+            self.lost_spans[-1] = (self.lost_spans[-1][0], index)
+        else:
+            self.lost_spans.append((index, index))
+
+    def as_dict(self) -> dict:
+        return {
+            "frames": self.frames,
+            "lost_frames": self.lost_frames,
+            "tracking_lost_frames": self.tracking_lost,
+            "rejected_visual_updates": self.rejected,
+            "lost_spans": [list(s) for s in self.lost_spans],
+        }
+
+
+class FusedPrior:
+    """The fusion filter behind the ``MotionPrior`` protocol."""
+
+    name = "fused"
+
+    def __init__(
+        self,
+        calibration: WheelCalibration | None = None,
+        T_base_camera: npt.NDArray[np.float64] | None = None,
+        T_base_imu: npt.NDArray[np.float64] | None = None,
+        T_world_camera0: npt.NDArray[np.float64] | None = None,
+        config: FusionConfig | None = None,
+        frames: dict[str, npt.NDArray[np.float64]] | None = None,
+        use_wheels: bool = True,
+        use_gyro: bool = True,
+        use_accel: bool = True,
+        use_vision: bool = True,
+        history_frames: int = 30,
+        keyframe_distance_m: float = 0.5,
+        keyframe_angle_deg: float = 15.0,
+        keyframe_frames: int = 30,
+    ) -> None:
+        self.calibration = calibration or WheelCalibration()
+        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
+        self.T_base_imu = np.eye(4) if T_base_imu is None else np.asarray(T_base_imu, dtype=np.float64)
+        self.T_world_camera0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.config = config or FusionConfig(wheel_noise_per_sqrt_m=self.calibration.noise_per_sqrt_m)
+        # named frames external poses may be given in: T_world_frame
+        self.frames = {"world": np.eye(4), "map": np.eye(4)}
+        self.frames.update({k: np.asarray(v, dtype=np.float64) for k, v in (frames or {}).items()})
+        self.use_wheels, self.use_gyro, self.use_accel, self.use_vision = use_wheels, use_gyro, use_accel, use_vision
+        self.keyframe_distance_m, self.keyframe_angle_rad = keyframe_distance_m, math.radians(keyframe_angle_deg)
+        self.keyframe_frames = keyframe_frames
+        self.sync = SensorSync()
+        self.filter: FusionFilter | None = None
+        self._frames_since_reference = 0
+        self.counters = _PriorCounters()
+        self._history: deque[_FrameRecord] = deque(maxlen=max(2, history_frames))
+        self._dirty_ns: int | None = None
+        self._wheel_gap_ns: int | None = None
+        self._imu_gap_ns: int | None = None
+        self._frame_start_ns: int | None = None
+        self._had_source = False
+        self._T_reference: npt.NDArray[np.float64] | None = None
+        self.dropped_late = 0
+        self.scale_history: list[tuple[int, float, float, float]] = []  # (stamp, s, k, bg_z)
+
+    # -- input -----------------------------------------------------------------------------
+    def _mark_late(self, stamp_ns: int) -> None:
+        if self._history and stamp_ns < self._history[0].stamp_ns:
+            self.dropped_late += 1
+            return
+        self._dirty_ns = stamp_ns if self._dirty_ns is None else min(self._dirty_ns, stamp_ns)
+
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        if self.sync.add_wheel_ticks(ticks):
+            self._mark_late(ticks.stamp_ns)
+        elif self._wheel_gap_ns is not None and ticks.stamp_ns > self._wheel_gap_ns:
+            self._mark_late(self._wheel_gap_ns)
+            self._wheel_gap_ns = None
+
+    def add_imu(self, sample: ImuSample) -> None:
+        if self.sync.add_imu(sample):
+            self._mark_late(sample.stamp_ns)
+        elif self._imu_gap_ns is not None and sample.stamp_ns > self._imu_gap_ns:
+            self._mark_late(self._imu_gap_ns)
+            self._imu_gap_ns = None
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        if pose.frame_id not in self.frames:
+            raise InputError(
+                f"external pose in unknown frame {pose.frame_id!r}; known: {sorted(self.frames)}. "
+                "Pass frames={name: T_world_frame} to FusedPrior"
+            )
+        self._child_transform(pose.child_frame_id)
+        if self.sync.add_pose(pose):
+            self._mark_late(pose.stamp_ns)
+
+    def _child_transform(self, child: str) -> npt.NDArray[np.float64]:
+        if child in ("camera", "camera_link", "camera_optical"):
+            return self.T_base_camera
+        if child in ("base_link", "base"):
+            return np.eye(4)
+        if child == "imu":
+            return self.T_base_imu
+        raise InputError(f"external pose of unknown child frame {child!r}; use camera, base_link or imu")
+
+    # -- filter time -----------------------------------------------------------------------
+    def _propagate_to(self, t1: int) -> None:
+        f = self.filter
+        assert f is not None
+        t0 = f.t_ns
+        if t1 <= t0:
+            return
+        t = t0
+        if self.use_wheels:
+            steps = self.sync.wheels.steps(t0, t1)
+            if not steps and len(self.sync.wheels):
+                newest = self.sync.wheels.newest_ns
+                if newest is not None and t0 < newest < t1:
+                    steps = self.sync.wheels.steps(t0, newest)
+            if steps:
+                self._had_source = True
+            mpl, mpr = self.calibration.metres_per_tick_left, self.calibration.metres_per_tick_right
+            for st in steps:
+                f.predict_wheels(st.t1_ns, st.left_ticks * mpl, st.right_ticks * mpr, self._gyro(st.t0_ns, st.t1_ns))
+                t = st.t1_ns
+            if steps and t < t1:  # the next tick sample has not arrived: extrapolate now, re-filter when it does
+                self._wheel_gap_ns = t if self._wheel_gap_ns is None else min(self._wheel_gap_ns, t)
+        while t < t1:
+            t_next = min(t1, t + _CV_STEP_NS)
+            f.predict_constant_velocity(t_next, self._gyro(t, t_next))
+            t = t_next
+
+    def _gyro(self, t0: int, t1: int) -> npt.NDArray[np.float64] | None:
+        if not self.use_gyro or not len(self.sync.imu):
+            return None
+        g = self.sync.imu.gyro_integral(t0, t1)
+        if g is None:
+            oldest, newest = self.sync.imu.oldest_ns, self.sync.imu.newest_ns
+            if oldest is not None and newest is not None and oldest <= t0 and newest < t1:
+                self._imu_gap_ns = t0 if self._imu_gap_ns is None else min(self._imu_gap_ns, t0)
+            return None
+        return self.T_base_imu[:3, :3] @ g
+
+    def _advance(self, t1: int) -> None:
+        """Process external poses in (filter time, t1] in order, then predict to t1 and use gravity."""
+        f = self.filter
+        assert f is not None
+        t_start = f.t_ns
+        for pose in self.sync.poses.between(f.t_ns, t1):
+            self._propagate_to(pose.stamp_ns)
+            T_w = self.frames[pose.frame_id] @ pose.T_frame_child
+            rep = f.update_pose(T_w, pose.covariance, self._child_transform(pose.child_frame_id))
+            self._had_source |= rep.accepted
+        self._propagate_to(t1)
+        if self.use_accel and len(self.sync.imu):
+            m = self.sync.imu.mean_accel(t_start, t1)
+            if m is not None:
+                f.update_gravity(m[0], m[1])
+        self.sync.filter_time_ns = f.t_ns
+
+    def _replay(self) -> None:
+        """Roll back to the newest checkpoint before the late data and re-filter the frames after it."""
+        t_late = self._dirty_ns
+        self._dirty_ns = None
+        if t_late is None or self.filter is None:
+            return
+        records = list(self._history)
+        base = None
+        for i in range(len(records) - 1, -1, -1):
+            if records[i].stamp_ns < t_late and records[i].state_after is not None:
+                base = i
+                break
+        if base is None:
+            return
+        self.filter.restore(records[base].state_after)  # type: ignore[arg-type]
+        for rec in records[base + 1 :]:
+            self._advance(rec.stamp_ns)
+            if rec.delta is not None and rec.information is not None:
+                self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate)
+            if rec.new_reference:
+                self.filter.set_reference()
+            rec.state_after = self.filter.checkpoint()
+
+    # -- MotionPrior -----------------------------------------------------------------------
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        if self.filter is None:
+            self.filter = FusionFilter(
+                self.T_world_camera0 @ np.linalg.inv(self.T_base_camera), stamp_ns, self.calibration.track_width_m,
+                self.T_base_camera, self.T_base_imu, self.config,
+            )
+            self.sync.filter_time_ns = stamp_ns
+            self._history.append(_FrameRecord(stamp_ns, None, None, None, None))
+            self._had_source = True
+            return self.filter.T_world_camera
+        if stamp_ns < self.filter.t_ns:
+            raise InputError(f"frames must come in time order ({stamp_ns} < {self.filter.t_ns} ns)")
+        if self._dirty_ns is not None:
+            self._replay()
+        if self._history and self._history[-1].state_after is None and self._history[-1].stamp_ns == stamp_ns:
+            return self.filter.T_world_camera
+        self._had_source = False
+        self._advance(stamp_ns)
+        self._history.append(_FrameRecord(stamp_ns, None, None, None, None))
+        return self.filter.T_world_camera
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        f = self.filter
+        if f is None:
+            self.predict(result.stamp_ns)
+            f = self.filter
+        assert f is not None
+        rec = self._history[-1]
+        idx = self.counters.frames
+        if result.status == "first" or self._T_reference is None:
+            self._had_source = True
+        elif self.use_vision and result.ok and self._T_reference is not None:
+            delta = np.linalg.inv(self._T_reference) @ np.asarray(result.T_world_camera, dtype=np.float64)
+            rep = f.update_relative_camera(delta, result.information, result.degenerate_directions)
+            if rep.accepted:
+                rec.delta, rec.information, rec.degenerate = delta, np.array(result.information), result.degenerate_directions
+                self._had_source = True
+            else:
+                self.counters.rejected += 1
+                self.counters.mark_visual_failure(idx)
+        elif self.use_vision:
+            self.counters.tracking_lost += 1
+            self.counters.mark_visual_failure(idx)
+        if not self._had_source:
+            self.counters.lost_frames += 1
+        T = f.T_world_camera
+        rec.new_reference = self._is_keyframe(T)
+        if rec.new_reference:
+            f.set_reference()
+            self._T_reference = T.copy()
+            self._frames_since_reference = 0
+        self._frames_since_reference += 1
+        rec.state_after = f.checkpoint()
+        self.counters.frames += 1
+        self.scale_history.append((result.stamp_ns, f.wheel_scale, f.track_scale, float(f.gyro_bias[2])))
+        return T
+
+    def _is_keyframe(self, T: npt.NDArray[np.float64]) -> bool:
+        """A new reference once the camera has moved or turned enough, or after enough frames."""
+        if self._T_reference is None or self._frames_since_reference >= self.keyframe_frames:
+            return True
+        D = np.linalg.inv(self._T_reference) @ T
+        angle = math.acos(max(-1.0, min(1.0, 0.5 * (np.trace(D[:3, :3]) - 1.0))))
+        return bool(np.linalg.norm(D[:3, 3]) > self.keyframe_distance_m or angle > self.keyframe_angle_rad)
+
+    def stats(self) -> dict:
+        d = self.counters.as_dict()
+        if self.filter is not None:
+            d.update(
+                wheel_scale=self.filter.wheel_scale,
+                track_scale=self.filter.track_scale,
+                gyro_bias_rad_s=self.filter.gyro_bias.tolist(),
+                wheel_scale_sigma=float(math.sqrt(self.filter.P[12, 12])),
+            )
+        d.update(late_samples=self.sync.late_count, dropped_late=self.dropped_late)
+        return d
+
+
+class WheelPrior:
+    """Dead reckoning with the given calibration; tracking results are ignored."""
+
+    name = "wheel"
+
+    def __init__(
+        self,
+        calibration: WheelCalibration | None = None,
+        T_base_camera: npt.NDArray[np.float64] | None = None,
+        T_world_camera0: npt.NDArray[np.float64] | None = None,
+    ) -> None:
+        self.calibration = calibration or WheelCalibration()
+        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
+        T0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.T_world_odom = T0 @ np.linalg.inv(self.T_base_camera)
+        self.sync = SensorSync()
+        self.x = self.y = self.phi = 0.0
+        self._t: int | None = None
+        self.counters = _PriorCounters()
+
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        self.sync.add_wheel_ticks(ticks)
+
+    def add_imu(self, sample: ImuSample) -> None:
+        return None
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        return None
+
+    def _T_world_camera(self) -> npt.NDArray[np.float64]:
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        T = np.eye(4)
+        T[:2, :2] = [[c, -s], [s, c]]
+        T[:2, 3] = self.x, self.y
+        return self.T_world_odom @ T @ self.T_base_camera
+
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        if self._t is None:
+            self._t = stamp_ns
+            return self._T_world_camera()
+        t1 = stamp_ns
+        steps = self.sync.wheels.steps(self._t, t1)
+        if not steps and self.sync.wheels.newest_ns is not None and self._t < self.sync.wheels.newest_ns < t1:
+            t1 = self.sync.wheels.newest_ns
+            steps = self.sync.wheels.steps(self._t, t1)
+        c = self.calibration
+        for st in steps:
+            self.x, self.y, self.phi = planar_step(
+                self.x, self.y, self.phi, st.left_ticks * c.metres_per_tick_left, st.right_ticks * c.metres_per_tick_right,
+                c.track_width_m,
+            )
+        if steps:
+            self._t = t1
+        return self._T_world_camera()
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        self.counters.frames += 1
+        return self._T_world_camera()
+
+    def stats(self) -> dict:
+        return self.counters.as_dict()
+
+
+def _yaw_of(R: npt.NDArray[np.float64]) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class ThesisPrior:
+    """The original method: independent 1-D Kalman filters on x, y, yaw; fused pose forced every N frames.
+
+    Each filter predicts with the wheel odometry's increment of its coordinate and is updated
+    with the visual estimate of it. On every ``force_every``-th frame (and whenever tracking
+    is lost) the fused x, y, yaw -- with z, roll, pitch from vision -- is the pose the frame
+    is integrated with, and the wheel odometry is reset to it; otherwise vision's pose is used.
+    Tracking's initial guess is the constant-velocity prediction from the integrated poses.
+    """
+
+    name = "thesis"
+
+    def __init__(
+        self,
+        calibration: WheelCalibration | None = None,
+        T_base_camera: npt.NDArray[np.float64] | None = None,
+        T_world_camera0: npt.NDArray[np.float64] | None = None,
+        force_every: int = 2,
+        visual_sigma_m: float = 0.02,
+        visual_sigma_rad: float = 0.01,
+        wheel_sigma_per_sqrt_m: float | None = None,
+        wheel_yaw_sigma_per_sqrt_m: float | None = None,
+    ) -> None:
+        if force_every < 1:
+            raise InputError(f"force_every must be a positive number of frames, got {force_every}")
+        self.calibration = calibration or WheelCalibration()
+        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
+        T0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.force_every = force_every
+        self.wheels = WheelPrior(self.calibration, self.T_base_camera, T0)
+        self.visual = ConstantVelocityPrior(T0)
+        q = wheel_sigma_per_sqrt_m or self.calibration.noise_per_sqrt_m
+        qyaw = wheel_yaw_sigma_per_sqrt_m or 2.0 * q / self.calibration.track_width_m
+        self._q = (q, q, qyaw)
+        self._r = (visual_sigma_m**2, visual_sigma_m**2, visual_sigma_rad**2)
+        self._kf: list[KalmanFilter] = []
+        T_b = T0 @ np.linalg.inv(self.T_base_camera)
+        for i, v in enumerate((T_b[0, 3], T_b[1, 3], _yaw_of(T_b[:3, :3]))):
+            kf = KalmanFilter(dim_x=1, dim_z=1)
+            kf.x = np.array([[v]])
+            kf.P = np.array([[1e-8]])
+            kf.F = np.array([[1.0]])
+            kf.B = np.array([[1.0]])
+            kf.H = np.array([[1.0]])
+            kf.R = np.array([[self._r[i]]])
+            self._kf.append(kf)
+        self._wheel_prev = self._wheel_planar()
+        self.counters = _PriorCounters()
+        self._started = False
+
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        self.wheels.add_wheel_ticks(ticks)
+
+    def add_imu(self, sample: ImuSample) -> None:
+        return None
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        return None
+
+    def _wheel_planar(self) -> tuple[float, float, float]:
+        T = self.wheels._T_world_camera() @ np.linalg.inv(self.T_base_camera)
+        return T[0, 3], T[1, 3], _yaw_of(T[:3, :3])
+
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        self.wheels.predict(stamp_ns)
+        return self.visual.predict(stamp_ns)
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        idx = self.counters.frames
+        self.counters.frames += 1
+        # 1. each coordinate's filter predicts with the wheel odometry's increment
+        now = self._wheel_planar()
+        inc = [now[0] - self._wheel_prev[0], now[1] - self._wheel_prev[1], _wrap(now[2] - self._wheel_prev[2])]
+        step = math.hypot(inc[0], inc[1])
+        for kf, u, q in zip(self._kf, inc, self._q):
+            kf.predict(u=np.array([[u]]), Q=np.array([[q * q * step + 1e-12]]))
+        self._wheel_prev = now
+        visual_ok = result.ok and result.status != "first"
+        T_vis = np.asarray(result.T_world_camera if result.ok else result.T_initial_guess, dtype=np.float64)
+        T_vis_base = T_vis @ np.linalg.inv(self.T_base_camera)
+        if visual_ok:
+            z = [T_vis_base[0, 3], T_vis_base[1, 3], _yaw_of(T_vis_base[:3, :3])]
+            yaw_f = float(self._kf[2].x[0, 0])
+            z[2] = yaw_f + _wrap(z[2] - yaw_f)
+            for kf, zi in zip(self._kf, z):
+                kf.update(np.array([[zi]]))
+        elif result.status != "first":
+            self.counters.tracking_lost += 1
+            self.counters.mark_visual_failure(idx)
+        force = (not visual_ok and result.status != "first") or (idx % self.force_every == 0 and idx > 0)
+        if force:
+            x, y, yaw = (float(kf.x[0, 0]) for kf in self._kf)
+            # z, roll and pitch from vision, yaw replaced: R = Rz(yaw - yaw_vis) R_vis
+            dyaw = yaw - _yaw_of(T_vis_base[:3, :3])
+            R = so3_exp(np.array([0.0, 0.0, dyaw])) @ T_vis_base[:3, :3]
+            T_base = make_T(R, [x, y, T_vis_base[2, 3]])
+            T = T_base @ self.T_base_camera
+            # the vehicle odometry is forced to the fused pose as well
+            T_odom = np.linalg.inv(self.wheels.T_world_odom) @ T_base
+            self.wheels.x, self.wheels.y, self.wheels.phi = T_odom[0, 3], T_odom[1, 3], _yaw_of(T_odom[:3, :3])
+            self._wheel_prev = self._wheel_planar()
+        else:
+            T = T_vis
+        self.visual.correct(
+            TrackingResult(result.stamp_ns, T, T, 1.0, 0.0, np.zeros((6, 6)), "ok")
+        )
+        return T
+
+    def stats(self) -> dict:
+        return self.counters.as_dict()

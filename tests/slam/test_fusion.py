@@ -1,0 +1,219 @@
+"""The fusion filter and the priors, driven by synthetic data."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from slam.fusion import FusionFilter, make_T, so3_exp
+from slam.priors import FusedPrior, ThesisPrior, WheelPrior
+from slam.types import ImuSample, PoseStamped, TrackingResult, WheelTicks
+from slam.wheel_odometry import WheelCalibration
+
+T_BC = make_T(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [0.15, 0.0, 0.4])
+INFO = np.diag([1 / 0.003**2] * 3 + [1 / 0.002**2] * 3)
+
+
+def _is_spd(P: np.ndarray) -> bool:
+    """The state's covariance is SPD; with the clone (an exact copy right after cloning) PSD."""
+    sym = np.allclose(P, P.T, atol=1e-15)
+    scale = np.abs(P).max()
+    return sym and np.linalg.eigvalsh(P[:17, :17]).min() > 0 and np.linalg.eigvalsh(P).min() > -1e-9 * scale
+
+
+def _drive(seconds: float = 8.0, rate: float = 100.0):
+    """Ground-truth planar drive (straight then a left arc) with its true wheel ticks."""
+    cal = WheelCalibration()
+    n = int(seconds * rate)
+    dt = 1.0 / rate
+    t = np.arange(n + 1) * dt
+    v = np.where(t > 0.5, 0.5, 0.0)
+    w = np.where(t > 4.0, 0.4, 0.0)
+    x = y = phi = 0.0
+    X = [(0.0, 0.0, 0.0)]
+    b = cal.track_width_m
+    L = R = 0.0
+    ticks = [WheelTicks(0, 0, 0)]
+    for i in range(n):
+        h = phi + 0.5 * w[i] * dt
+        x += v[i] * dt * math.cos(h)
+        y += v[i] * dt * math.sin(h)
+        phi += w[i] * dt
+        X.append((x, y, phi))
+        L += (v[i] - w[i] * b / 2) * dt / cal.metres_per_tick_left
+        R += (v[i] + w[i] * b / 2) * dt / cal.metres_per_tick_right
+        ticks.append(WheelTicks(int(round(t[i + 1] * 1e9)), int(round(L)), int(round(R))))
+    return t, np.array(X), w, ticks
+
+
+def _T_world_base(p):
+    return make_T(so3_exp([0.0, 0.0, p[2]]), [p[0], p[1], 0.0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    steps=st.lists(
+        st.tuples(
+            st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.sampled_from(["wheel", "cv", "visual", "pose", "gravity"])
+        ),
+        min_size=1,
+        max_size=25,
+    )
+)
+def test_covariance_stays_symmetric_positive_definite(steps):
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    t = 0
+    rng = np.random.default_rng(0)
+    for dl, dr, kind in steps:
+        t += 10_000_000
+        if kind == "wheel":
+            f.predict_wheels(t, dl, dr, np.array([0.0, 0.0, (dr - dl) / 0.5]) + rng.normal(0, 1e-4, 3))
+        elif kind == "cv":
+            f.predict_constant_velocity(t)
+        elif kind == "visual":
+            delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(so3_exp([dl * 0.1, 0, 0]), [dl * 0.1, dr * 0.1, 0])
+            f.update_relative_camera(delta, INFO)
+        elif kind == "pose":
+            f.update_pose(f.T_world_camera @ make_T(np.eye(3), [dl, dr, 0.0]), np.eye(6) * 1e-4, T_BC)
+        else:
+            f.update_gravity(np.array([dl, dr, 9.80665]))
+        f.set_reference()
+        assert _is_spd(f.P)
+
+
+def _run_prior(prior, t, X, ticks, visual=None, every=3, poses=()):
+    """Feed a prior like the pipeline does; visual(i, T_gt_camera, guess) -> TrackingResult or None."""
+    events = sorted([(k.stamp_ns, 0, k) for k in ticks] + [(p.stamp_ns, 1, p) for p in poses], key=lambda e: (e[0], e[1]))
+    k, out = 0, []
+    for i in range(0, len(t), every):
+        stamp = int(round(t[i] * 1e9))
+        while k < len(events) and events[k][0] <= stamp:
+            e = events[k][2]
+            prior.add_wheel_ticks(e) if isinstance(e, WheelTicks) else prior.add_pose(e)
+            k += 1
+        guess = prior.predict(stamp)
+        T_gt = _T_world_base(X[i]) @ T_BC
+        res = visual(i, T_gt, guess, stamp) if visual else None
+        if res is None:
+            res = TrackingResult(stamp, guess, guess, 0.0, 0.0, np.zeros((6, 6)), "lost" if i else "first")
+        out.append((prior.correct(res), T_gt))
+    return out
+
+
+def test_a_one_metre_visual_outlier_is_rejected():
+    t, X, _, ticks = _drive(4.0)
+    cal = WheelCalibration()
+    prior = FusedPrior(cal, T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    rng = np.random.default_rng(1)
+
+    def visual(i, T_gt, guess, stamp):
+        noise = make_T(so3_exp(rng.normal(0, 0.001, 3)), rng.normal(0, 0.002, 3))
+        T = T_gt @ noise
+        if i == 240:
+            T = T.copy()
+            T[0, 3] += 1.0  # a 1 m jump
+        return TrackingResult(stamp, T, guess, 0.9, 0.01, INFO, "ok" if i else "first")
+
+    out = _run_prior(prior, t, X, ticks, visual)
+    assert prior.counters.rejected == 1
+    assert prior.counters.lost_spans == [(80, 80)]
+    err = max(np.linalg.norm(T[:3, 3] - G[:3, 3]) for T, G in out)
+    assert err < 0.02
+
+
+def test_vision_lost_falls_back_to_wheels_without_lost_frames():
+    t, X, _, ticks = _drive(8.0)
+    prior = FusedPrior(WheelCalibration(), T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    out = _run_prior(prior, t, X, ticks, visual=None)
+    assert prior.counters.lost_frames == 0
+    assert prior.counters.tracking_lost == len(out) - 1
+    assert np.linalg.norm(out[-1][0][:3, 3] - out[-1][1][:3, 3]) < 0.01
+
+
+def test_filter_estimates_wheel_scale_from_vision():
+    t, X, _, ticks = _drive(8.0)
+    nominal = WheelCalibration().with_errors(1.01, 1.0)  # 1 % too large wheels
+    prior = FusedPrior(nominal, T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    rng = np.random.default_rng(2)
+
+    def visual(i, T_gt, guess, stamp):
+        noise = make_T(so3_exp(rng.normal(0, 0.0005, 3)), rng.normal(0, 0.001, 3))
+        return TrackingResult(stamp, T_gt @ noise, guess, 0.9, 0.01, INFO, "ok" if i else "first")
+
+    _run_prior(prior, t, X, ticks, visual)
+    assert prior.filter.wheel_scale == pytest.approx(1 / 1.01, abs=2e-3)
+
+
+def test_degenerate_direction_is_not_updated():
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    f.predict_constant_velocity(100_000_000)
+    P0 = f.P.copy()
+    # measure a camera-frame z (forward) offset with that direction flagged degenerate
+    delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, 0.05])
+    rep = f.update_relative_camera(delta, INFO, degenerate_directions=np.array([[0, 0, 1, 0, 0, 0.0]]))
+    assert rep.accepted and rep.dof == 5
+    assert np.allclose(f.T_world_camera[:3, 3], (make_T(np.eye(3), np.zeros(3)) @ T_BC)[:3, 3], atol=1e-6)
+    forward_world = T_BC[:3, 2]
+    assert forward_world @ f.P[:3, :3] @ forward_world == pytest.approx(forward_world @ P0[:3, :3] @ forward_world, rel=1e-6)
+
+
+def test_external_poses_out_of_order_give_the_same_estimate():
+    t, X, _, ticks = _drive(4.0)
+    rng = np.random.default_rng(3)
+    poses = []
+    for i in range(0, len(t), 10):
+        T = _T_world_base(X[i]) @ T_BC
+        T = T.copy()
+        T[:3, 3] += rng.normal(0, 0.02, 3)
+        poses.append(PoseStamped(int(round(t[i] * 1e9)) + 1, T, np.diag([4e-4] * 3 + [1e-4] * 3), "map", "camera"))
+    a = FusedPrior(WheelCalibration().with_errors(1.02, 1.0), T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    ra = _run_prior(a, t, X, ticks, poses=poses)
+    # the same poses, each arriving one frame late and shuffled in pairs
+    b = FusedPrior(WheelCalibration().with_errors(1.02, 1.0), T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    late = []
+    for j in range(0, len(poses) - 1, 2):
+        late += [poses[j + 1], poses[j]]
+    shifted = [PoseStamped(p.stamp_ns, p.T_frame_child, p.covariance) for p in late]
+    events = sorted([(k.stamp_ns, 0, k) for k in ticks], key=lambda e: e[0])
+    k, q = 0, 0
+    for i in range(0, len(t), 3):
+        stamp = int(round(t[i] * 1e9))
+        while k < len(events) and events[k][0] <= stamp:
+            b.add_wheel_ticks(events[k][2])
+            k += 1
+        # deliver poses about 50 ms after their time, in swapped order
+        while q < len(shifted) and max(shifted[q].stamp_ns, shifted[min(q + 1, len(shifted) - 1)].stamp_ns) + 50_000_000 <= stamp:
+            b.add_pose(shifted[q])
+            q += 1
+        guess = b.predict(stamp)
+        b.correct(TrackingResult(stamp, guess, guess, 0.0, 0.0, np.zeros((6, 6)), "lost" if i else "first"))
+    assert b.sync.late_count > 0
+    assert np.allclose(b.filter.T_world_camera, a.filter.T_world_camera, atol=2e-3)
+    assert [p.stamp_ns for p in b.sync.poses] == sorted(p.stamp_ns for p in shifted[:q])
+    # the external poses corrected the 2 % scale error
+    assert np.linalg.norm(ra[-1][0][:3, 3] - ra[-1][1][:3, 3]) < 0.03
+
+
+def test_wheel_prior_ignores_vision_and_thesis_prior_forces_every_n():
+    t, X, _, ticks = _drive(4.0)
+    w = WheelPrior(WheelCalibration(), T_BC, T_BC)
+    out = _run_prior(w, t, X, ticks, visual=lambda i, T, g, s: TrackingResult(s, T @ make_T(np.eye(3), [0.5, 0, 0]), g, 1, 0, INFO, "ok"))
+    assert np.linalg.norm(out[-1][0][:3, 3] - out[-1][1][:3, 3]) < 1e-3
+    th = ThesisPrior(WheelCalibration(), T_BC, T_BC, force_every=4)
+    off = make_T(np.eye(3), [0.0, 0.0, 0.01])
+    out = _run_prior(th, t, X, ticks, visual=lambda i, T, g, s: TrackingResult(s, T @ off, g, 1, 0, INFO, "ok" if i else "first"))
+    # non-forced frames are vision's pose exactly; forced ones differ
+    same = [np.allclose(T, G @ off) for T, G in out[1:]]
+    assert not all(same) and any(same)
+    assert sum(not s for s in same) == pytest.approx(len(same) / 4, abs=2)
+
+
+def test_gyro_bias_is_estimated_while_standing_still():
+    f = FusionFilter(np.eye(4), 0, 0.5)
+    rng = np.random.default_rng(4)
+    bias = np.array([0.0, 0.0, 0.003])
+    for i in range(1, 300):
+        f.predict_wheels(i * 10_000_000, 0.0, 0.0, (bias + rng.normal(0, 2.4e-4 * 10, 3)) * 0.01)
+    assert f.gyro_bias[2] == pytest.approx(0.003, abs=4e-4)
