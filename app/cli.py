@@ -9,7 +9,7 @@ import typer
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fusemap: dense RGB-D mapping with wheel/IMU fusion")
 
 # Each command group lives in app/commands/<name>.py and registers itself here.
-COMMAND_MODULES = ["map", "eval", "simulate", "odom"]
+COMMAND_MODULES = ["map", "eval", "simulate", "odom", "experiment"]
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"app.commands.{_name}").register(app)
