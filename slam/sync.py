@@ -145,13 +145,13 @@ class WheelBuffer(TimeBuffer[WheelTicks]):
 class ImuBuffer(TimeBuffer[ImuSample]):
     def _series(self, t0_ns: int, t1_ns: int, field: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Times (s, relative to t0) and values of ``field`` over [t0, t1], interpolated at the ends."""
-        items = [s for s in self._items if getattr(s, field) is not None]
-        if len(items) < 2 or items[0].stamp_ns > t0_ns or items[-1].stamp_ns < t1_ns:
+        if len(self._items) < 2 or self._stamps[0] > t0_ns or self._stamps[-1] < t1_ns:
             return None
-        stamps = [s.stamp_ns for s in items]
-        i = bisect.bisect_right(stamps, t0_ns) - 1
-        j = bisect.bisect_left(stamps, t1_ns)
-        sel = items[i : j + 1]
+        i = bisect.bisect_right(self._stamps, t0_ns) - 1
+        j = bisect.bisect_left(self._stamps, t1_ns)
+        sel = [s for s in self._items[i : j + 1] if getattr(s, field) is not None]
+        if len(sel) < 2 or sel[0].stamp_ns > t0_ns or sel[-1].stamp_ns < t1_ns:
+            return None
         ts = np.array([s.stamp_ns for s in sel], dtype=np.int64)
         vs = np.array([getattr(s, field) for s in sel], dtype=np.float64)
         v0 = _lerp(t0_ns, int(ts[0]), int(ts[1]), vs[0], vs[1]) if len(ts) > 1 else vs[0]
