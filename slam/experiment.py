@@ -48,6 +48,17 @@ class Rig:
         )
 
 
+def rig_of(root: str | Path) -> Rig | None:
+    """The rig described by ``calibration.yaml`` in a recording folder, if it has a wheel section."""
+    p = Path(root) / "calibration.yaml"
+    if not p.is_file():
+        return None
+    import yaml
+
+    d = yaml.safe_load(p.read_text()) or {}
+    return Rig.from_yaml(p) if isinstance(d, dict) and "wheel" in d else None
+
+
 def make_prior(
     mode: str,
     rig: Rig | None,
@@ -62,7 +73,8 @@ def make_prior(
     if rig is None:
         if mode != "fused":
             raise ValueError(f"mode {mode!r} needs wheel odometry; this recording has none")
-        return FusedPrior(None, np.eye(4), np.eye(4), T0, fusion_config, use_wheels=False)
+        # no rig: the IMU's mount on the camera is unknown, so only its gyro could be used (none in TUM's logs)
+        return FusedPrior(None, np.eye(4), np.eye(4), T0, fusion_config, use_wheels=False, use_accel=False)
     if mode == "wheel":
         return WheelPrior(rig.calibration, rig.T_base_camera, T0)
     if mode == "fused":
