@@ -1,0 +1,29 @@
+# fusemap: the two commands of the README.
+#   make demo   set up, simulate the robot in the corridor world and map it (the main job)
+#   make test   set up and run every test (Python suite, firmware host tests and cross build, lints)
+.PHONY: setup demo test lint bench clean
+
+OUT ?= runs/demo
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	.venv/bin/fusemap simulate lab --out $(OUT)/lab --seed 1
+	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map
+	@echo "mesh: $(OUT)/map/mesh.ply  trajectory: $(OUT)/map/trajectory.tum  summary: $(OUT)/map/summary.json"
+
+test: setup
+	.venv/bin/python -m pytest -q
+	bash firmware/ci.sh build/firmware
+	$(MAKE) lint
+
+lint:
+	.venv/bin/hadolint --failure-threshold warning Dockerfile
+	.venv/bin/check-jsonschema --builtin-schema vendor.compose-spec compose.yaml
+
+bench: setup
+	.venv/bin/python bench/engine.py
+
+clean:
+	rm -rf build runs
