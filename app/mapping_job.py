@@ -20,14 +20,17 @@ import open3d as o3d
 from app.settings import FusemapSettings
 from drivers.base import DatasetSource
 from slam.evaluation import EvaluationError, ate, rpe
-from slam.motion import ConstantVelocityPrior, MotionPrior
+from slam.experiment import MODES, make_prior, rig_of
+from slam.motion import MotionPrior
 from slam.pipeline import FrameOutcome, MappingPipeline, PipelineResult
 from slam.trajectory_io import Trajectory, write_tum
 
-# fusion mode -> factory(source, settings) building the motion prior for that mode
+# fusion mode -> factory(source, settings) building the motion prior for that mode: vision alone,
+# wheel dead reckoning alone, the fusion filter, and the original thesis's per-axis filters.
 PriorFactory = Callable[[DatasetSource, FusemapSettings], MotionPrior]
 PRIORS: dict[str, PriorFactory] = {
-    "visual": lambda source, settings: ConstantVelocityPrior(),
+    mode: (lambda source, settings, _m=mode: make_prior(_m, rig_of(getattr(source, "root", "."))))
+    for mode in MODES
 }
 
 

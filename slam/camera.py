@@ -30,6 +30,8 @@ class CameraModel:
         bilateral: bool = False,
         bilateral_sigma_px: float = 3.0,
         bilateral_sigma_m: float = 0.03,
+        edge_ratio: float = 0.0,
+        edge_window_px: int = 5,
     ) -> None:
         if depth_min_m >= depth_max_m:
             raise InputError(f"depth range is empty: min {depth_min_m} m >= max {depth_max_m} m")
@@ -37,6 +39,8 @@ class CameraModel:
         self.intrinsics = intrinsics.undistorted() if undistort else intrinsics
         self.depth_min_m, self.depth_max_m = depth_min_m, depth_max_m
         self.bilateral = bilateral
+        self.edge_ratio = edge_ratio
+        self._edge_kernel = np.ones((edge_window_px, edge_window_px), np.uint8)
         self.bilateral_sigma_px, self.bilateral_sigma_m = bilateral_sigma_px, bilateral_sigma_m
         self._maps: tuple[np.ndarray, np.ndarray] | None = None
         if undistort and intrinsics.has_distortion:
@@ -57,6 +61,8 @@ class CameraModel:
             cfg.bilateral,
             cfg.bilateral_sigma_px,
             cfg.bilateral_sigma_m,
+            cfg.edge_ratio,
+            cfg.edge_window_px,
         )
 
     def check(self, frame: RgbdFrame) -> None:
@@ -82,11 +88,21 @@ class CameraModel:
             depth = cv2.remap(depth, *self._maps, interpolation=cv2.INTER_NEAREST)
         lo, hi = int(np.ceil(self.depth_min_m * scale)), int(np.floor(self.depth_max_m * scale))
         depth = np.where((depth >= lo) & (depth <= hi), depth, 0).astype(np.uint16)
+        if self.edge_ratio > 0:
+            depth = self._drop_edges(depth)
         if self.bilateral:
             d = depth.astype(np.float32) / np.float32(scale)
             f = cv2.bilateralFilter(d, d=-1, sigmaColor=self.bilateral_sigma_m, sigmaSpace=self.bilateral_sigma_px)
             depth = np.where(depth > 0, np.clip(f * scale, 0, 65535), 0).astype(np.uint16)
         return depth, scale
+
+    def _drop_edges(self, depth: npt.NDArray[np.uint16]) -> npt.NDArray[np.uint16]:
+        """Zero pixels whose neighbourhood spans a depth jump (flying pixels, motion-smeared edges)."""
+        hi = cv2.dilate(depth, self._edge_kernel)
+        lo = cv2.erode(np.where(depth == 0, np.uint16(65535), depth), self._edge_kernel)
+        jump = hi.astype(np.float32) - lo.astype(np.float32)
+        edge = (depth > 0) & (jump > self.edge_ratio * depth.astype(np.float32))
+        return np.where(edge, np.uint16(0), depth)
 
     def colour(self, frame: RgbdFrame) -> npt.NDArray[np.uint8]:
         if self._maps is None:

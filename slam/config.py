@@ -23,6 +23,10 @@ class CameraConfig(_Section):
     undistort: bool = Field(True, description="remove lens distortion (OpenCV) when the intrinsics carry it")
     depth_min_m: float = Field(0.1, gt=0, description="readings nearer than this are dropped")
     depth_max_m: float = Field(3.0, gt=0, description="readings farther than this are dropped")
+    edge_ratio: float = Field(
+        0.0, ge=0, description="drop depth where the local (5x5) depth range exceeds this fraction of the depth: flying pixels at edges (0 = off)"
+    )
+    edge_window_px: int = Field(5, ge=3)
     bilateral: bool = Field(False, description="edge-preserving bilateral filter on depth")
     bilateral_sigma_px: float = Field(3.0, gt=0)
     bilateral_sigma_m: float = Field(0.03, gt=0)
@@ -38,6 +42,10 @@ class TrackingConfig(_Section):
     depth_huber_m: float = Field(0.05, gt=0)
     intensity_huber: float = Field(0.1, gt=0)
     iterations: tuple[int, ...] = Field((6, 3, 1), description="Gauss-Newton iterations per pyramid level, fine to coarse")
+    refine_depth_diff_m: float = Field(
+        0.0, ge=0, description="second, tighter outlier distance for a full-resolution refinement (0 = no refinement)"
+    )
+    refine_iterations: int = Field(3, ge=1, description="iterations of the refinement")
     min_fitness: float = Field(0.15, ge=0, le=1, description="below this inlier fraction a frame is lost")
     max_translation_m: float = Field(0.30, gt=0, description="per-frame jump from the prior beyond which a frame is lost")
     max_rotation_deg: float = Field(30.0, gt=0)

@@ -13,12 +13,7 @@ from app.mapping_job import PRIORS, run_mapping
 from app.settings import SettingsError, load_settings
 from drivers import DriverError
 from drivers.registry import open_dataset
-from slam.experiment import make_prior, rig_of
 from slam.types import SlamError
-
-# Fusion modes beyond vision: wheel odometry, the fusion filter and the thesis baseline.
-for _mode in ("wheel", "fused", "thesis"):
-    PRIORS.setdefault(_mode, lambda source, settings, _m=_mode: make_prior(_m, rig_of(source.root)))
 
 # The documented fast preset: track at half resolution with fewer coarse iterations, integrate at full.
 FAST_PRESET: dict[str, Any] = {"tracking": {"scale": 0.5, "iterations": [6, 3, 1]}}

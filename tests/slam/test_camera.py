@@ -61,3 +61,13 @@ def test_bilateral_keeps_holes_and_smooths_noise():
     m = out.depth.astype(np.float32) / out.depth_scale
     assert m[10, 10] == 0
     assert m[m > 0].std() < d[d > 0].std()
+
+
+def test_edge_filter_drops_flying_pixels_but_keeps_surfaces():
+    K = CameraIntrinsics(40, 30, 30, 30, 20, 15)
+    d = np.full((30, 40), 1.0, np.float32)
+    d[:, 20:] = 2.0  # a depth step: the pixels next to it are unreliable
+    cam = CameraModel(K, undistort=False, depth_max_m=5.0, edge_ratio=0.05, edge_window_px=3)
+    out = cam.prepare(_frame(K, d, scale=1.0)).depth
+    assert np.all(out[:, 19:21] == 0)
+    assert np.all(out[:, :18] > 0) and np.all(out[:, 22:] > 0)

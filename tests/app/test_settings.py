@@ -1,0 +1,37 @@
+import pytest
+
+from app.settings import SettingsError, load_settings
+
+
+def test_precedence_flags_over_environment_over_file(tmp_path, monkeypatch):
+    f = tmp_path / "s.yaml"
+    f.write_text("tracking:\n  method: intensity\n  depth_diff_m: 0.05\nmapping:\n  voxel_size_m: 0.02\n")
+    s = load_settings(f)
+    assert s.tracking.method == "intensity" and s.mapping.voxel_size_m == 0.02
+    monkeypatch.setenv("FUSEMAP_TRACKING__METHOD", "hybrid")
+    s = load_settings(f)
+    assert s.tracking.method == "hybrid"  # environment beats the file
+    assert s.tracking.depth_diff_m == 0.05  # the rest of the file's section survives
+    s = load_settings(f, {"tracking": {"method": "point-to-plane"}})
+    assert s.tracking.method == "point-to-plane"  # flags beat both
+
+
+def test_invalid_values_and_unknown_keys_are_named(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("tracking:\n  scale: 3\n")
+    with pytest.raises(SettingsError, match="scale"):
+        load_settings(f)
+    f.write_text("traking:\n  scale: 0.5\n")
+    with pytest.raises(SettingsError, match="traking"):
+        load_settings(f)
+    f.write_text("- just a list\n")
+    with pytest.raises(SettingsError, match="mapping of sections"):
+        load_settings(f)
+
+
+def test_settings_round_trip_through_yaml(tmp_path):
+    s = load_settings(None, {"device": "CUDA:0", "tracking": {"iterations": [4, 2, 1]}})
+    f = tmp_path / "used.yaml"
+    f.write_text(s.to_yaml())
+    again = load_settings(f)
+    assert again == s
