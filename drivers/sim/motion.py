@@ -140,19 +140,20 @@ def corridor_run(robot: RobotConfig, door_x0: float = 0.0, door_x1: float = 43.4
 
 
 def lab_tour(robot: RobotConfig) -> MotionScript:
-    """About 20 s in the middle of the lab, turning to face the furniture on three sides (within 4.5 m)."""
+    """About 20 s in the furnished half of the lab: every view has walls and furniture within
+    3 m on several sides, so depth-only tracking is well constrained."""
     d = math.radians
     return MotionScript(
         "lab_tour",
-        (3.7, 2.6, 0.0),
+        (2.6, 2.6, math.pi),
         (
             Segment(pause_s=1.0),
-            Segment(distance_m=1.0, max_speed_m_s=0.4, cruise=True),
-            Segment(angle_rad=d(90), max_rate_rad_s=0.7),
+            Segment(angle_rad=d(-90), max_rate_rad_s=0.7),
             Segment(distance_m=0.8, max_speed_m_s=0.4, cruise=True),
             Segment(angle_rad=d(90), max_rate_rad_s=0.7),
             Segment(distance_m=1.0, max_speed_m_s=0.4, cruise=True),
             Segment(angle_rad=d(90), max_rate_rad_s=0.7),
+            Segment(distance_m=1.0, max_speed_m_s=0.4, cruise=True),
             Segment(pause_s=0.5),
         ),
     )

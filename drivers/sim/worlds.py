@@ -211,7 +211,7 @@ def lab() -> World:
     # cabinets and boxes on the floor
     b.box((0.02, 0.5, 0.0), (0.6, 1.7, 1.1), (0.35, 0.45, 0.6), Material("noise", cell_m=0.05, amplitude=0.2, salt=50))
     b.box((X - 0.7, 0.3, 0.0), (X - 0.02, 0.9, 0.9), (0.6, 0.3, 0.25), Material("noise", cell_m=0.05, amplitude=0.2, salt=51))
-    for i, (px, py) in enumerate([(1.0, 0.6), (2.0, 0.9), (5.3, 0.5), (5.2, 4.8), (6.0, 4.6), (0.5, 2.6)]):
+    for i, (px, py) in enumerate([(1.0, 0.6), (2.0, 0.9), (5.3, 0.5), (5.2, 4.8), (6.0, 4.6), (0.5, 2.6), (0.7, 3.4), (3.0, 4.5)]):
         w, d, h = rng.uniform(0.3, 0.6, 3)
         b.box((px, py, 0.0), (px + w, py + d, h), tuple(float(c) for c in rng.uniform(0.2, 0.9, 3)),
               Material("mosaic", cell_m=0.05, amplitude=0.5, salt=60 + i))
