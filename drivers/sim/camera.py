@@ -104,7 +104,11 @@ def base_camera_transform(robot: RobotConfig) -> npt.NDArray[np.float64]:
 
 
 def base_imu_transform(robot: RobotConfig) -> npt.NDArray[np.float64]:
-    """``T_base_imu``: IMU axes aligned with base_link, offset by ``robot.imu_xyz_m``."""
+    """``T_base_imu``: the IMU at ``robot.imu_xyz_m`` with axes rotated by ``robot.imu_rpy_deg``
+    (extrinsic x-y-z roll, pitch, yaw; zeros = aligned with base_link)."""
+    from scipy.spatial.transform import Rotation
+
     T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", robot.imu_rpy_deg, degrees=True).as_matrix()
     T[:3, 3] = robot.imu_xyz_m
     return T

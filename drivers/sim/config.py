@@ -126,8 +126,9 @@ class RobotConfig(_Section):
     # Camera mount on base_link (x forward, y left, z up; origin on the floor between the wheels).
     camera_xyz_m: tuple[float, float, float] = (0.15, 0.0, 0.40)
     camera_pitch_down_deg: float = 0.0
-    # IMU mount on base_link (axes aligned with base_link).
+    # IMU mount on base_link: position and orientation (roll, pitch, yaw of the IMU axes, degrees).
     imu_xyz_m: tuple[float, float, float] = (0.05, 0.02, 0.20)
+    imu_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class SimConfig(_Section):

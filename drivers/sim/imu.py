@@ -1,6 +1,8 @@
 """IMU model: gyroscope and accelerometer of a planar base, with bias, bias walk and white noise.
 
-The IMU frame is rigidly mounted on base_link (``T_base_imu``, axes aligned by default).
+The IMU frame is rigidly mounted on base_link (``T_base_imu``, axes aligned by default); the
+true rates and specific force are computed in base_link and rotated into the IMU axes, where
+bias and noise are added.
 
 * Gyro (rad/s): the true body rate is (0, 0, yaw rate). Each sample holds the ground-truth yaw
   change of the encoder interval that contains the sample time, divided by its length, so
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from drivers.sim.camera import base_imu_transform
 from drivers.sim.config import ImuNoiseConfig, RobotConfig
 from drivers.sim.motion import Profile
 from drivers.sim.robot import DriveRecord
@@ -66,6 +69,9 @@ def simulate_imu(
     acc[:, 0] = cmd["a"] - alpha * ry - w * w * rx
     acc[:, 1] = cmd["v"] * w + alpha * rx - w * w * ry
     acc[:, 2] = GRAVITY_M_S2
+    R_imu_base = base_imu_transform(robot)[:3, :3].T
+    gyro_true = gyro_true @ R_imu_base.T
+    acc = acc @ R_imu_base.T
 
     if noise.enabled:
         gb = _bias(rng, m, noise.gyro_bias_rad_s, noise.gyro_bias_walk_rad_s_sqrt_s, dt)

@@ -34,10 +34,14 @@ _ORDER = {WheelTicks: 0, ImuSample: 1, RgbdFrame: 2}
 _END = object()
 
 
+def _keyed(stream: Iterable[RigEvent]) -> Iterator[tuple[tuple[int, int, int], RigEvent]]:
+    for i, e in enumerate(stream):
+        yield (e.stamp_ns, _ORDER[type(e)], i), e
+
+
 def _merge(*streams: Iterable[RigEvent]) -> Iterator[RigEvent]:
-    keyed = ([(e.stamp_ns, _ORDER[type(e)], i, e) for i, e in enumerate(s)] if isinstance(s, list) else
-             ((e.stamp_ns, _ORDER[type(e)], i, e) for i, e in enumerate(s)) for s in streams)
-    for _, _, _, e in heapq.merge(*keyed, key=lambda r: (r[0], r[1], r[2])):
+    """Events of time-ordered streams merged by (stamp, kind); lazily, so frames render on demand."""
+    for _, e in heapq.merge(*(_keyed(s) for s in streams), key=lambda item: item[0]):
         yield e
 
 

@@ -102,3 +102,20 @@ def test_noise_none_switches_every_sensor_error_off():
     assert not (n.depth.enabled or n.colour.enabled or n.wheel.slip_enabled or n.imu.enabled)
     imu, _ = _stationary(2.0, n.imu)
     assert np.allclose(imu.gyro, 0.0) and np.allclose(imu.accel, [0.0, 0.0, GRAVITY_M_S2])
+
+
+def test_rotated_imu_mount_rotates_the_measurements():
+    from drivers.sim.camera import base_imu_transform
+
+    robot = RobotConfig(imu_rpy_deg=(0.0, 0.0, 90.0))
+    prof = Profile(MotionScript("turn", (0.0, 0.0, 0.0), (Segment(angle_rad=1.0), Segment(distance_m=1.0))), robot)
+    rec = drive(prof, robot, WheelNoiseConfig(slip_enabled=False), np.random.default_rng(0))
+    off = ImuNoiseConfig(enabled=False)
+    rotated = simulate_imu(prof, rec, robot, off, np.random.default_rng(0))
+    aligned = simulate_imu(prof, rec, RobotConfig(), off, np.random.default_rng(0))
+    R_base_imu = base_imu_transform(robot)[:3, :3]
+    assert np.allclose(rotated.gyro @ R_base_imu.T, aligned.gyro)
+    assert np.allclose(rotated.accel @ R_base_imu.T, aligned.accel)
+    # IMU x points along base_link y: forward acceleration shows on the IMU's -y axis
+    moving = np.abs(aligned.accel[:, 0]) > 0.1
+    assert np.allclose(rotated.accel[moving, 1], -aligned.accel[moving, 0])
