@@ -28,6 +28,17 @@ def extrinsic_tensor(T_world_camera: npt.NDArray[np.float64]) -> o3c.Tensor:
     return o3c.Tensor(np.linalg.inv(T_world_camera), dtype=o3c.float64)
 
 
+def range_down_factor(width_px: int) -> int:
+    """Down-sampling of Open3D's ray-cast range map: its default 8 for VGA-sized images, less for small ones.
+
+    Open3D 0.20 on the CPU can stall inside the range estimation of ``ray_cast`` once a
+    frustum needs more 16x16 range fragments than it pre-allocated, which happens with small
+    images (256 px wide at factor 8, e.g. a half-resolution Kinect v2). A range map at least
+    64 px wide keeps it out of that path.
+    """
+    return int(max(1, min(8, width_px // 64)))
+
+
 @dataclass(frozen=True)
 class RaycastImages:
     """Model images rendered from a pose: depth (H, W) float in depth units and colour (H, W, 3) float."""
@@ -134,6 +145,7 @@ class TsdfMap:
             self.depth_max_m,
             weight,
             self.trunc_voxels,
+            range_down_factor(intrinsics.width),
         )
         depth = o3d.t.geometry.Image(out["depth"])
         col = o3d.t.geometry.Image(out["color"]) if colour else o3d.t.geometry.Image(out["depth"])
