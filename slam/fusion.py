@@ -143,9 +143,20 @@ class FusionConfig:
     init_track_sigma: float = 0.03
     init_gyro_bias_sigma_rad_s: float = 0.01
     # visual measurement
-    visual_inflation: float = 4.0  # covariance = inflation * inverse(information)
+    visual_inflation: float = 4.0  # covariance = inflation * inverse(information) + floor
+    # Floor of the visual relative pose's error, per axis of the camera frame. The information
+    # matrix treats every pixel's residual as independent, which makes a dense alignment look
+    # sub-millimetre certain; the tracker's real errors against its own TSDF model (voxel-sized
+    # surface bias, smoothing at edges) are millimetres and tenths of a degree. Measured on the
+    # simulated corridor with the map built at the true poses (2 cm voxels, half-resolution
+    # Kinect v2): 2-10 mm and 0.05-0.1 deg in the constrained directions, 2-13x the
+    # information's prediction.
+    visual_floor_m: float = 0.005
+    visual_floor_rad: float = 0.002
     visual_min_information: float = 100.0  # keep eigen-directions with at least this information (1/m^2, 1/rad^2)
-    visual_min_normalised: float = 0.0  # extra floor relative to the largest eigenvalue
+    # Keep only directions with at least this share of the strongest direction's information: in
+    # the corridor, weaker ones (along the axis, <2 %) erred by 2-6 cm per frame, not by their 5 mm.
+    visual_min_normalised: float = 0.02
     gate_probability: float = 0.9999
     # external poses
     pose_gate_probability: float = 0.99999
@@ -465,12 +476,14 @@ class FusionFilter:
         delta_meas: npt.NDArray[np.float64],
         information: npt.NDArray[np.float64],
         degenerate_directions: npt.NDArray[np.float64] | None = None,
+        gate: bool = True,
     ) -> UpdateReport:
         """Visual update: ``delta_meas`` = inv(T_world_camera at the clone) @ T_world_camera tracked.
 
         information: (6, 6) in (tx, ty, tz, rx, ry, rz), of the tracked pose's correction in its
         camera frame. Only eigen-directions with enough information are used; directions the
-        tracker reported degenerate (unit 6-vectors) are dropped as well.
+        tracker reported degenerate (unit 6-vectors) are dropped as well. ``gate=False`` applies
+        the update without the chi-square test (re-filtering a measurement that was accepted).
         """
         c, x = self.cfg, self.x
         Lam = 0.5 * (np.asarray(information, dtype=np.float64) + np.asarray(information, dtype=np.float64).T)
@@ -502,8 +515,9 @@ class FusionFilter:
         H[:, 17:23] = -Hc
         y = U.T @ r0
         Hp = U.T @ H
-        Rm = np.diag(c.visual_inflation / vals[keep])
-        return self._update(y, Hp, Rm, c.gate_probability)[0]
+        floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
+        Rm = np.diag(c.visual_inflation / vals[keep]) + U.T @ floor @ U
+        return self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
 
     def update_pose(
         self, T_world_child: npt.NDArray[np.float64], covariance: npt.NDArray[np.float64], T_base_child: npt.NDArray[np.float64]

@@ -228,7 +228,8 @@ class FusedPrior:
         for rec in records[base + 1 :]:
             self._advance(rec.stamp_ns)
             if rec.delta is not None and rec.information is not None:
-                self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate)
+                # accepted when it arrived: re-apply it, not re-judge it against a slightly different prediction
+                self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate, gate=False)
             if rec.new_reference:
                 self.filter.set_reference()
             rec.state_after = self.filter.checkpoint()
@@ -432,6 +433,7 @@ class ThesisPrior:
         self._wheel_prev = self._wheel_planar()
         self.counters = _PriorCounters()
         self._started = False
+        self._last_vis_base: npt.NDArray[np.float64] | None = None
 
     def add_wheel_ticks(self, ticks: WheelTicks) -> None:
         self.wheels.add_wheel_ticks(ticks)
@@ -463,6 +465,12 @@ class ThesisPrior:
         visual_ok = result.ok and result.status != "first"
         T_vis = np.asarray(result.T_world_camera if result.ok else result.T_initial_guess, dtype=np.float64)
         T_vis_base = T_vis @ np.linalg.inv(self.T_base_camera)
+        if visual_ok or result.status == "first":
+            self._last_vis_base = T_vis_base
+        elif self._last_vis_base is not None:
+            # lost: z, roll and pitch are held from the last tracked pose, not taken from the
+            # constant-velocity guess (which drifts without bound while vision stays lost)
+            T_vis_base = make_T(self._last_vis_base[:3, :3], [T_vis_base[0, 3], T_vis_base[1, 3], self._last_vis_base[2, 3]])
         if visual_ok:
             z = [T_vis_base[0, 3], T_vis_base[1, 3], _yaw_of(T_vis_base[:3, :3])]
             yaw_f = float(self._kf[2].x[0, 0])

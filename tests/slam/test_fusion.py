@@ -217,3 +217,54 @@ def test_gyro_bias_is_estimated_while_standing_still():
     for i in range(1, 300):
         f.predict_wheels(i * 10_000_000, 0.0, 0.0, (bias + rng.normal(0, 2.4e-4 * 10, 3)) * 0.01)
     assert f.gyro_bias[2] == pytest.approx(0.003, abs=4e-4)
+
+
+def test_visual_floor_keeps_a_dense_alignment_from_looking_exact():
+    # a dense alignment's information claims ~0.03 mm; the floor (5 mm) is what the tracker achieves
+    huge = np.diag([1e9] * 3 + [1e10] * 3)
+    delta_of = lambda f: np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, 0.004])
+    sigma_after = {}
+    for floor in (0.0, 0.005):
+        f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+        f = f.with_config(visual_floor_m=floor, visual_floor_rad=0.0 if floor == 0.0 else 0.002)
+        f.predict_constant_velocity(100_000_000)
+        assert f.update_relative_camera(delta_of(f), huge).accepted
+        fwd = T_BC[:3, 2]
+        sigma_after[floor] = math.sqrt(fwd @ f.P[:3, :3] @ fwd)
+    assert sigma_after[0.0] < 3e-4  # the information alone (plus the reference's own 0.1 mm)
+    assert 0.003 < sigma_after[0.005] < 0.006  # about the floor: the prediction alone is far less certain
+
+
+def test_direction_far_weaker_than_the_strongest_is_not_used():
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    f.predict_constant_velocity(100_000_000)
+    info = INFO.copy()
+    info[2, 2] = INFO.max() * 0.01  # camera z: 1 % of the strongest direction (a corridor's axis)
+    delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera
+    rep = f.update_relative_camera(delta, info)
+    assert rep.accepted and rep.dof == 5
+
+
+def test_replayed_visual_update_is_not_gated_again():
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    f.predict_constant_velocity(10_000_000)
+    far = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0.0, 0.0, 1.0])
+    assert not f.with_config().update_relative_camera(far, INFO).accepted
+    assert f.update_relative_camera(far, INFO, gate=False).accepted
+
+
+def test_thesis_prior_holds_height_while_vision_is_lost():
+    t, X, _, ticks = _drive(4.0)
+    th = ThesisPrior(WheelCalibration(), T_BC, T_BC, force_every=2)
+
+    def visual(i, T, g, s):
+        if i == 0:
+            return TrackingResult(s, T, g, 1, 0, INFO, "first")
+        if i < 10:
+            return TrackingResult(s, T, g, 1, 0, INFO, "ok")
+        # lost, with a guess that climbs 5 cm a frame
+        return TrackingResult(s, g @ make_T(np.eye(3), [0.0, -0.05 * i, 0.0]), g @ make_T(np.eye(3), [0.0, -0.05 * i, 0.0]), 0, 0, np.zeros((6, 6)), "lost")
+
+    out = _run_prior(th, t, X, ticks, visual=visual)
+    assert th.counters.tracking_lost > 0
+    assert abs(out[-1][0][2, 3] - out[-1][1][2, 3]) < 1e-6
