@@ -3,8 +3,11 @@
     .venv/bin/python bench/fusion_experiment.py [--seed 7] [--worlds corridor,lab] [--external]
 
 Runs ``fusemap experiment`` for each world into bench/results/fusion_<world>/ and copies the
-table to bench/results/fusion_<world>.md and .json. A full corridor run maps ~1400 frames
-(half-resolution Kinect v2, 15 fps) four times; expect tens of minutes on a 2-core CPU.
+table to bench/results/fusion_<world>.md and .json. A full corridor run maps ~1500 frames
+(half-resolution Kinect v2, 15 fps, 2 cm voxels) four times: the simulation is rendered once
+into <out>/data (about a minute) and reused by every mode; each mode then takes about a minute
+on a 2-core CPU (~50 ms a frame: TSDF integration ~40 %, ray cast ~20 %, odometry ~10 %, the
+filter's prediction and re-filtering ~25 %).
 """
 
 from __future__ import annotations

@@ -79,7 +79,7 @@ def make_prior(
         return WheelPrior(rig.calibration, rig.T_base_camera, T0)
     if mode == "fused":
         cfg = fusion_config or FusionConfig(wheel_noise_per_sqrt_m=rig.calibration.noise_per_sqrt_m)
-        return FusedPrior(rig.calibration, rig.T_base_camera, rig.T_base_imu, T0, cfg)
+        return FusedPrior(rig.calibration, rig.T_base_camera, rig.T_base_imu, T0, cfg, visual_at_keyframes_only=True)
     if mode == "thesis":
         return ThesisPrior(rig.calibration, rig.T_base_camera, T0, force_every=force_every)
     raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")

@@ -89,6 +89,7 @@ class FusedPrior:
         keyframe_distance_m: float = 0.5,
         keyframe_angle_deg: float = 15.0,
         keyframe_frames: int = 30,
+        visual_at_keyframes_only: bool = False,
     ) -> None:
         self.calibration = calibration or WheelCalibration()
         self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
@@ -101,6 +102,11 @@ class FusedPrior:
         self.use_wheels, self.use_gyro, self.use_accel, self.use_vision = use_wheels, use_gyro, use_accel, use_vision
         self.keyframe_distance_m, self.keyframe_angle_rad = keyframe_distance_m, math.radians(keyframe_angle_deg)
         self.keyframe_frames = keyframe_frames
+        # Each frame's tracked pose is measured against the same reference's map, so successive
+        # measurements share the tracker's bias against that map (millimetres, constant while the
+        # view is); used every frame they would count it dozens of times. With wheels, use one
+        # measurement per keyframe interval, the one that opens the next keyframe.
+        self.visual_at_keyframes_only = visual_at_keyframes_only
         self.sync = SensorSync()
         self.filter: FusionFilter | None = None
         self._frames_since_reference = 0
@@ -266,6 +272,8 @@ class FusedPrior:
         idx = self.counters.frames
         if result.status == "first" or self._T_reference is None:
             self._had_source = True
+        elif self.use_vision and result.ok and self.visual_at_keyframes_only and not self._is_keyframe(f.T_world_camera):
+            pass  # between keyframes the wheels carry the pose; see ``visual_at_keyframes_only``
         elif self.use_vision and result.ok and self._T_reference is not None:
             delta = np.linalg.inv(self._T_reference) @ np.asarray(result.T_world_camera, dtype=np.float64)
             rep = f.update_relative_camera(delta, result.information, result.degenerate_directions)
@@ -281,7 +289,7 @@ class FusedPrior:
         if not self._had_source:
             self.counters.lost_frames += 1
         T = f.T_world_camera
-        rec.new_reference = self._is_keyframe(T)
+        rec.new_reference = self._is_keyframe(T) or rec.delta is not None
         if rec.new_reference:
             f.set_reference()
             self._T_reference = T.copy()
