@@ -36,9 +36,9 @@ class TrackingConfig(_Section):
     """Frame-to-model dense tracking against the ray-cast TSDF model."""
 
     method: TrackingMethod = "point-to-plane"
-    scale: float = Field(1.0, gt=0, le=1.0, description="tracking resolution (0.5 = half); integration stays full")
+    scale: float = Field(0.5, gt=0, le=1.0, description="tracking resolution (0.5 = half); integration stays full")
     depth_max_m: float = Field(3.0, gt=0)
-    depth_diff_m: float = Field(0.07, gt=0, description="correspondence outlier distance (metres)")
+    depth_diff_m: float = Field(0.03, gt=0, description="correspondence outlier distance (metres)")
     depth_huber_m: float = Field(0.05, gt=0)
     intensity_huber: float = Field(0.1, gt=0)
     iterations: tuple[int, ...] = Field((6, 3, 1), description="Gauss-Newton iterations per pyramid level, fine to coarse")
@@ -66,10 +66,10 @@ class TrackingConfig(_Section):
 class MappingConfig(_Section):
     """TSDF voxel-block grid."""
 
-    voxel_size_m: float = Field(3.0 / 512, gt=0)
+    voxel_size_m: float = Field(0.01, gt=0)
     block_resolution: int = Field(16, ge=4)
-    block_count: int = Field(40000, ge=100)
-    trunc_voxels: float = Field(8.0, gt=0, description="truncation distance in voxels")
+    block_count: int = Field(10000, ge=100, description="initial voxel-block capacity; the grid grows beyond it")
+    trunc_voxels: float = Field(5.0, gt=0, description="truncation distance in voxels")
     depth_max_m: float = Field(3.0, gt=0)
     integrate_every: int = Field(1, ge=1)
     raycast_depth_min_m: float = Field(0.1, gt=0)

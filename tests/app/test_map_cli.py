@@ -16,7 +16,7 @@ def test_map_writes_trajectory_mesh_summary_and_config(fr1_desk9, tmp_path):
     assert s["fps"] > 0 and s["seconds"] > 0
     assert 0 < s["ate_rmse_m"] < 0.05
     assert "rpe_frame" in s and s["rpe_frame"]["n"] == 8
-    assert s["settings"]["tracking"]["scale"] == 0.5
+    assert s["settings"]["mapping"]["voxel_size_m"] == 0.015
     traj = read_tum(out / "trajectory.tum")
     assert len(traj) == 9 and np.allclose(traj.poses[0], np.eye(4))
     assert (out / "mesh.ply").stat().st_size > 100000
