@@ -27,7 +27,8 @@ Updates
     the map around it was built with) and the current frame, covariance = inflation * inverse information, projected onto the
     information matrix's well-constrained eigen-directions, chi-square gated;
   * absolute poses of base_link / camera / imu in a named frame (external poses);
-  * gravity direction from the accelerometer (roll, pitch), gated.
+  * gravity direction from the accelerometer (roll, pitch), gated;
+  * for a wheeled rig on a flat floor, the ground plane: base height and level attitude.
 
 The covariance arithmetic is filterpy's (``filterpy.kalman.predict`` / ``update``, the
 update in Joseph form so that P stays symmetric positive definite).
@@ -160,6 +161,11 @@ class FusionConfig:
     gate_probability: float = 0.9999
     # external poses
     pose_gate_probability: float = 0.99999
+    # ground plane: a wheeled rig on a flat floor keeps its base height and stays level. Applied
+    # each frame when wheels drive the prediction; turn off for ramps and uneven ground.
+    planar_ground: bool = True
+    ground_height_sigma_m: float = 0.005
+    ground_tilt_sigma_rad: float = 0.003
 
     @classmethod
     def from_dict(cls, d: dict) -> "FusionConfig":
@@ -544,6 +550,17 @@ class FusionFilter:
         H[:, ITH] = R_wi.T @ skew(g_w)
         var = c.accel_noise_m_s2**2 + c.accel_motion_m_s2**2 + spread_m_s2**2
         return self._update(a - h, H, np.eye(3) * var, c.gate_probability)[0]
+
+    def update_ground(self, height_m: float) -> UpdateReport:
+        """Flat floor: base_link stays at ``height_m`` and its z axis stays vertical."""
+        c = self.cfg
+        z_hat = self.x.R[:, 2]
+        r = np.array([height_m - self.x.p[2], -z_hat[0], -z_hat[1]])
+        H = np.zeros((3, N))
+        H[0, 2] = 1.0
+        H[1:3, ITH] = -skew(z_hat)[0:2]
+        C = np.diag([c.ground_height_sigma_m**2, c.ground_tilt_sigma_rad**2, c.ground_tilt_sigma_rad**2])
+        return self._update(r, H, C, c.gate_probability)[0]
 
     def with_config(self, **changes: float) -> "FusionFilter":
         """This filter with some settings changed (shares no state)."""

@@ -118,6 +118,7 @@ class FusedPrior:
         self._frame_start_ns: int | None = None
         self._had_source = False
         self._T_reference: npt.NDArray[np.float64] | None = None
+        self._ground_height_m: float | None = None  # base height at the start, for the flat-floor constraint
         self.dropped_late = 0
         self.scale_history: list[tuple[int, float, float, float]] = []  # (stamp, s, k, bg_z)
 
@@ -214,6 +215,8 @@ class FusedPrior:
             m = self.sync.imu.mean_accel(t_start, t1)
             if m is not None:
                 f.update_gravity(m[0], m[1])
+        if self.use_wheels and self.config.planar_ground and self._ground_height_m is not None:
+            f.update_ground(self._ground_height_m)
         self.sync.filter_time_ns = f.t_ns
 
     def _replay(self) -> None:
@@ -248,6 +251,7 @@ class FusedPrior:
                 self.T_base_camera, self.T_base_imu, self.config,
             )
             self.sync.filter_time_ns = stamp_ns
+            self._ground_height_m = float(self.filter.T_world_base[2, 3])
             self._history.append(_FrameRecord(stamp_ns, None, None, None, None))
             self._had_source = True
             return self.filter.T_world_camera

@@ -268,3 +268,19 @@ def test_thesis_prior_holds_height_while_vision_is_lost():
     out = _run_prior(th, t, X, ticks, visual=visual)
     assert th.counters.tracking_lost > 0
     assert abs(out[-1][0][2, 3] - out[-1][1][2, 3]) < 1e-6
+
+
+def test_flat_floor_pulls_height_and_tilt_back_to_the_ground_plane():
+    T0 = make_T(so3_exp(np.array([0.02, -0.03, 0.4])), [1.0, 2.0, 0.08])
+    f = FusionFilter(T0, 0, 0.5)
+    f.x.P[0:6, 0:6] = np.eye(6) * 0.01  # an uncertain pose, as after a long drive
+    before = f.P.copy()
+    for _ in range(5):
+        assert f.update_ground(0.0).accepted
+    T = f.T_world_base
+    assert abs(T[2, 3]) < 0.01  # height back on the floor
+    assert np.linalg.norm(T[:2, 2]) < 0.005  # base z axis vertical again
+    yaw0 = math.atan2(T0[1, 0], T0[0, 0])
+    assert math.atan2(T[1, 0], T[0, 0]) == pytest.approx(yaw0, abs=0.02)  # heading not touched much
+    assert np.allclose(T[:2, 3], [1.0, 2.0], atol=0.02)
+    assert f.P[2, 2] < before[2, 2] and _is_spd(f.P)
