@@ -73,8 +73,10 @@ def make_prior(
     if rig is None:
         if mode != "fused":
             raise ValueError(f"mode {mode!r} needs wheel odometry; this recording has none")
-        # no rig: the IMU's mount on the camera is unknown, so only its gyro could be used (none in TUM's logs)
-        return FusedPrior(None, np.eye(4), np.eye(4), T0, fusion_config, use_wheels=False, use_accel=False)
+        # No rig: no wheel odometry and no known IMU mount, so there is nothing to fuse with
+        # vision; the fused mode is then the visual mode (the filter's vision-only
+        # constant-velocity path loses hand-held fast rotations that the visual prior keeps).
+        return ConstantVelocityPrior(T0)
     if mode == "wheel":
         return WheelPrior(rig.calibration, rig.T_base_camera, T0)
     if mode == "fused":
