@@ -39,7 +39,9 @@ class TrackingConfig(_Section):
     scale: float = Field(0.5, gt=0, le=1.0, description="tracking resolution (0.5 = half); integration stays full")
     depth_max_m: float = Field(3.0, gt=0)
     depth_diff_m: float = Field(0.03, gt=0, description="correspondence outlier distance (metres)")
-    depth_huber_m: float = Field(0.05, gt=0)
+    depth_huber_m: float = Field(
+        0.03, gt=0, description="Huber delta of depth residuals; at or above depth_diff_m the kept residuals are plain least squares"
+    )
     intensity_huber: float = Field(0.1, gt=0)
     iterations: tuple[int, ...] = Field((6, 3, 1), description="Gauss-Newton iterations per pyramid level, fine to coarse")
     refine_depth_diff_m: float = Field(

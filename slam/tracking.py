@@ -91,7 +91,7 @@ class FrameToModelTracker:
         method: str = "point-to-plane",
         depth_max_m: float = 3.0,
         depth_diff_m: float = 0.07,
-        depth_huber_m: float = 0.05,
+        depth_huber_m: float = 0.03,
         intensity_huber: float = 0.1,
         iterations: tuple[int, ...] = (6, 3, 1),
         min_fitness: float = 0.15,
@@ -109,7 +109,8 @@ class FrameToModelTracker:
         self._method = _METHODS[method]
         self.uses_colour = method != "point-to-plane"
         self.depth_max_m = depth_max_m
-        self.loss = o3d.t.pipelines.odometry.OdometryLossParams(depth_diff_m, depth_huber_m, intensity_huber)
+        # Open3D warns when the Huber delta exceeds the outlier distance; above it the two are the same
+        self.loss = o3d.t.pipelines.odometry.OdometryLossParams(depth_diff_m, min(depth_huber_m, depth_diff_m), intensity_huber)
         self.criteria = [o3d.t.pipelines.odometry.OdometryConvergenceCriteria(int(i)) for i in iterations]
         # Coarse-to-fine robustness: converge with a loose outlier distance over the pyramid,
         # then refine at full resolution with a tight one, so far-off starts still converge
