@@ -24,6 +24,7 @@ from slam.experiment import MODES, make_prior, rig_of
 from slam.motion import MotionPrior
 from slam.pipeline import FrameOutcome, MappingPipeline, PipelineResult
 from slam.trajectory_io import Trajectory, write_tum
+from slam.types import SlamError
 
 # fusion mode -> factory(source, settings) building the motion prior for that mode: vision alone,
 # wheel dead reckoning alone, the fusion filter, and the original thesis's per-axis filters.
@@ -85,7 +86,17 @@ def run_mapping(
     prior = PRIORS[fusion](source, settings)
     pipeline = MappingPipeline.from_config(source.intrinsics, settings.engine(), prior)
     t_wall = time.perf_counter()
-    result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)
+    try:
+        result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)
+    except SlamError as e:
+        # keep what was mapped before the failure: its trajectory and a summary saying why it stopped
+        done = pipeline.last_result or PipelineResult()
+        if done.frames:
+            write_tum(out_dir / "trajectory.tum", trajectory_of(done))
+        (out_dir / "summary.json").write_text(json.dumps(
+            {"fusion": fusion, "frames": done.frames, "lost_frames": done.lost_frames, "error": str(e),
+             "files": {"trajectory": "trajectory.tum"} if done.frames else {}}, indent=2))
+        raise
     est = trajectory_of(result)
     write_tum(out_dir / "trajectory.tum", est)
     files = {"trajectory": "trajectory.tum"}

@@ -19,7 +19,7 @@ import yaml
 
 from drivers import DriverError
 from drivers.images import read_colour, read_depth
-from slam.trajectory_io import Trajectory, TrajectoryFormatError, read_tum
+from slam.trajectory_io import Trajectory, TrajectoryFormatError, parse_stamp_ns, read_tum
 from slam.types import CameraIntrinsics, ImuSample, RgbdFrame, WheelTicks
 
 # TUM's published calibration of its three Kinects (depth factor 5000).
@@ -31,6 +31,16 @@ TUM_CAMERAS = {
     "freiburg3": CameraIntrinsics(640, 480, 535.4, 539.2, 320.1, 247.6),
 }
 TUM_DEPTH_SCALE = 5000.0
+
+
+def _stamps_by_file(path: Path) -> dict[str, int]:
+    """filename -> exact integer-nanosecond stamp, from a TUM list file's text."""
+    out = {}
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and not parts[0].startswith("#"):
+            out[parts[1]] = parse_stamp_ns(parts[0])
+    return out
 
 
 def _list_file(path: Path) -> list[tuple[float, str]]:
@@ -66,8 +76,10 @@ def associate(
     return pairs
 
 
-def _numeric_rows(path: Path, ncols: int) -> np.ndarray:
-    rows = []
+def _stamped_rows(path: Path, ncols: int) -> tuple[list[int], np.ndarray]:
+    """Rows of 'timestamp v1 .. v{ncols-1}': exact integer-nanosecond stamps and float values."""
+    stamps: list[int] = []
+    rows: list[list[float]] = []
     for n, line in enumerate(path.read_text().splitlines(), 1):
         s = line.strip()
         if not s or s.startswith("#"):
@@ -76,10 +88,11 @@ def _numeric_rows(path: Path, ncols: int) -> np.ndarray:
         if len(parts) < ncols:
             raise DriverError(f"line {n} of {path}: expected {ncols} numbers, got {len(parts)}")
         try:
-            rows.append([float(x) for x in parts[:ncols]])
-        except ValueError:
+            stamps.append(parse_stamp_ns(parts[0]))
+            rows.append([float(x) for x in parts[1:ncols]])
+        except (ValueError, ArithmeticError):
             raise DriverError(f"line {n} of {path}: not a number in {s!r}") from None
-    return np.array(rows, dtype=np.float64).reshape(-1, ncols)
+    return stamps, np.array(rows, dtype=np.float64).reshape(-1, ncols - 1)
 
 
 def _intrinsics_from_yaml(path: Path) -> tuple[CameraIntrinsics, float | None]:
@@ -124,6 +137,7 @@ class TumFolderSource:
     intrinsics: CameraIntrinsics
     depth_scale: float
     pairs: list[tuple[float, str, float, str]]
+    stamps_ns: list[int]  # the colour images' stamps, exact
     name: str = "tum"
     prefetch: int = 4
     missing_pairs: int = 0  # pairs listed in rgb.txt/depth.txt whose image files are absent
@@ -159,7 +173,9 @@ class TumFolderSource:
                 f"{root}: cannot tell which camera recorded this folder; add a camera.yaml with a 'camera' "
                 "section (width, height, fx, fy, cx, cy, distortion, depth_scale) or pass the intrinsics"
             )
-        return cls(root, intrinsics, float(scale or TUM_DEPTH_SCALE), pairs, missing_pairs=missing)
+        exact = _stamps_by_file(root / "rgb.txt")
+        stamps = [exact[p[1]] for p in pairs]
+        return cls(root, intrinsics, float(scale or TUM_DEPTH_SCALE), pairs, stamps, missing_pairs=missing)
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -175,7 +191,7 @@ class TumFolderSource:
                 f"{depth.shape[1]}x{depth.shape[0]} (depth) but the camera is {K.width}x{K.height}; "
                 "fix the intrinsics in camera.yaml"
             )
-        return RgbdFrame(int(round(t * 1e9)), colour, depth, self.depth_scale, K, index=i)
+        return RgbdFrame(self.stamps_ns[i], colour, depth, self.depth_scale, K, index=i)
 
     def __iter__(self) -> Iterator[RgbdFrame]:
         with ThreadPoolExecutor(max_workers=1) as pool:
@@ -199,11 +215,11 @@ class TumFolderSource:
     def imu(self) -> list[ImuSample]:
         """IMU samples: imu.txt (t gx gy gz ax ay az) or TUM's accelerometer.txt (t ax ay az)."""
         if (self.root / "imu.txt").is_file():
-            a = _numeric_rows(self.root / "imu.txt", 7)
-            return [ImuSample(int(round(r[0] * 1e9)), gyro=r[1:4], accel=r[4:7]) for r in a]
+            t, a = _stamped_rows(self.root / "imu.txt", 7)
+            return [ImuSample(ti, gyro=r[0:3], accel=r[3:6]) for ti, r in zip(t, a)]
         if (self.root / "accelerometer.txt").is_file():
-            a = _numeric_rows(self.root / "accelerometer.txt", 4)
-            return [ImuSample(int(round(r[0] * 1e9)), accel=r[1:4], frame_id="camera") for r in a]
+            t, a = _stamped_rows(self.root / "accelerometer.txt", 4)
+            return [ImuSample(ti, accel=r[0:3], frame_id="camera") for ti, r in zip(t, a)]
         return []
 
     def wheel_ticks(self) -> list[WheelTicks]:
@@ -211,5 +227,5 @@ class TumFolderSource:
         p = self.root / "wheel.txt"
         if not p.is_file():
             return []
-        a = _numeric_rows(p, 3)
-        return [WheelTicks(int(round(r[0] * 1e9)), int(r[1]), int(r[2]), seq=i) for i, r in enumerate(a)]
+        t, a = _stamped_rows(p, 3)
+        return [WheelTicks(ti, int(r[0]), int(r[1]), seq=i) for i, (ti, r) in enumerate(zip(t, a))]

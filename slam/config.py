@@ -71,6 +71,9 @@ class MappingConfig(_Section):
     voxel_size_m: float = Field(0.01, gt=0)
     block_resolution: int = Field(16, ge=4)
     block_count: int = Field(10000, ge=100, description="initial voxel-block capacity; the grid grows beyond it")
+    max_blocks: int = Field(
+        200000, ge=100, description="memory budget in voxel blocks (16^3 voxels, ~49 KB each); beyond it mapping stops with an error"
+    )
     trunc_voxels: float = Field(5.0, gt=0, description="truncation distance in voxels")
     depth_max_m: float = Field(3.0, gt=0)
     integrate_every: int = Field(1, ge=1)

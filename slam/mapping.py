@@ -64,6 +64,7 @@ class TsdfMap:
         raycast_weight_threshold: float = -1.0,
         device: str = "CPU:0",
         grid: o3d.t.geometry.VoxelBlockGrid | None = None,
+        max_blocks: int = 200000,
     ) -> None:
         self.device = o3c.Device(device)
         self.voxel_size_m = voxel_size_m
@@ -81,6 +82,7 @@ class TsdfMap:
             block_count,
             self.device,
         )
+        self.max_blocks = max_blocks
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
 
@@ -95,6 +97,7 @@ class TsdfMap:
             cfg.raycast_depth_min_m,
             cfg.raycast_weight_threshold,
             device,
+            max_blocks=cfg.max_blocks,
         )
 
     @property
@@ -122,6 +125,13 @@ class TsdfMap:
             ) from e
         self._frustum_blocks = blocks
         self.frames_integrated += 1
+        n = self.grid.hashmap().size()
+        if n > self.max_blocks:
+            raise MapError(
+                f"the map holds {n} voxel blocks, over its budget of {self.max_blocks} "
+                f"(about {n * self.block_resolution**3 * 12 / 1e9:.1f} GB): tracking may have diverged (see the lost "
+                "frames) or the scene is larger than the budget; raise mapping.max_blocks or coarsen mapping.voxel_size_m"
+            )
 
     def raycast(
         self, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], depth_scale: float, colour: bool = True

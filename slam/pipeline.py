@@ -107,6 +107,7 @@ class MappingPipeline:
             camera.intrinsics if tracking_scale == 1.0 else camera.intrinsics.scaled(tracking_scale)
         )
         self._count = 0
+        self.last_result: PipelineResult | None = None
 
     @classmethod
     def from_config(
@@ -173,13 +174,17 @@ class MappingPipeline:
         """Map a recorded sequence; external samples are delivered in time order before each frame."""
         events = _merge_by_time(wheel_ticks, imu, poses)
         result = PipelineResult()
+        self.last_result = result  # what was mapped so far, if a frame raises
         t0 = time.perf_counter()
         k = 0
         for frame in frames:
             while k < len(events) and events[k][0] <= frame.stamp_ns:
                 self._deliver(events[k][2])
                 k += 1
-            outcome = self.process(frame)
+            try:
+                outcome = self.process(frame)
+            finally:
+                result.seconds = time.perf_counter() - t0
             result.outcomes.append(outcome)
             if on_frame is not None:
                 on_frame(outcome)

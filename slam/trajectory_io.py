@@ -187,7 +187,7 @@ class Trajectory:
 # -- TUM text format ------------------------------------------------------------------------------
 
 
-def _parse_stamp_ns(token: str) -> int:
+def parse_stamp_ns(token: str) -> int:
     """Seconds as decimal text to integer nanoseconds, exactly (rounded half to even below 1 ns)."""
     value = Decimal(token)
     if not value.is_finite():
@@ -216,7 +216,7 @@ def parse_tum(text: str, source: str = "<text>") -> Trajectory:
                 f"line {number} of {source}: TUM trajectory lines need 8 numbers ({TUM_COLUMNS}), got {len(tokens)}"
             )
         try:
-            stamp = _parse_stamp_ns(tokens[0])
+            stamp = parse_stamp_ns(tokens[0])
         except (InvalidOperation, ValueError):
             raise TrajectoryFormatError(
                 f"line {number} of {source}: the timestamp {tokens[0]!r} is not a finite number of seconds"

@@ -36,3 +36,16 @@ def test_missing_source_is_a_clear_error(tmp_path):
     r = CliRunner().invoke(app, ["map", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2
     assert "does not exist" in " ".join(r.output.split())
+
+
+def test_a_run_that_fails_midway_keeps_what_it_mapped(fr1_desk9, tmp_path):
+    out = tmp_path / "o"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("mapping:\n  max_blocks: 250\n  block_count: 100\n")  # the desk outgrows it after a few frames
+    r = CliRunner().invoke(app, ["map", str(fr1_desk9), "--out", str(out), "--config", str(cfg)])
+    assert r.exit_code == 2
+    assert "budget" in " ".join(r.output.split())
+    s = json.loads((out / "summary.json").read_text())
+    assert "budget" in s["error"]
+    assert 1 <= s["frames"] < 9  # the frames before the one that broke the budget are kept
+    assert len(read_tum(out / "trajectory.tum")) == s["frames"]

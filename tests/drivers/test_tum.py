@@ -24,6 +24,7 @@ def test_reads_real_tum_folder_with_camera_from_header(fr1_rpy_head):
     first = next(iter(src))
     assert first.colour.shape == (480, 640, 3) and first.depth.dtype == np.uint16
     assert first.depth_scale == 5000.0
+    assert first.stamp_ns == 1305031229528748000  # exact, from the text of rgb.txt
     gt = src.groundtruth()
     assert len(gt) > 100
     imu = src.imu()

@@ -62,3 +62,14 @@ def test_empty_map_cannot_be_raycast():
 
     with pytest.raises(MapError, match="empty"):
         TsdfMap().raycast(CameraIntrinsics(8, 6, 5, 5, 4, 3), np.eye(4), 1000.0)
+
+
+def test_a_map_over_its_block_budget_stops_with_a_clear_error(threedmatch5):
+    src = ThreeDMatchSource.open(threedmatch5)
+    cam = CameraModel(src.intrinsics, depth_max_m=3.0)
+    m = TsdfMap(voxel_size_m=0.01, block_count=1000, max_blocks=200)
+    helper = MappingPipeline(cam, None, m)
+    f = cam.prepare(next(iter(src)))
+    d, c = helper._images(f.depth, f.colour)
+    with pytest.raises(MapError, match="budget"):
+        m.integrate(d, c, f.intrinsics, src.groundtruth().poses[0], f.depth_scale)
