@@ -44,10 +44,6 @@ class TrackingConfig(_Section):
     )
     intensity_huber: float = Field(0.1, gt=0)
     iterations: tuple[int, ...] = Field((6, 3, 1), description="Gauss-Newton iterations per pyramid level, fine to coarse")
-    refine_depth_diff_m: float = Field(
-        0.0, ge=0, description="second, tighter outlier distance for a full-resolution refinement (0 = no refinement)"
-    )
-    refine_iterations: int = Field(3, ge=1, description="iterations of the refinement")
     min_fitness: float = Field(0.15, ge=0, le=1, description="below this inlier fraction a frame is lost")
     max_translation_m: float = Field(0.30, gt=0, description="per-frame jump from the prior beyond which a frame is lost")
     max_rotation_deg: float = Field(30.0, gt=0)

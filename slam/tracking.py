@@ -100,8 +100,6 @@ class FrameToModelTracker:
         degeneracy_threshold: float = 0.003,
         information_stride: int = 4,
         depth_sigma_m: float = 0.01,
-        refine_depth_diff_m: float = 0.0,
-        refine_iterations: int = 3,
     ) -> None:
         if method not in _METHODS:
             raise InputError(f"unknown tracking method {method!r}; choose one of {', '.join(_METHODS)}")
@@ -112,17 +110,6 @@ class FrameToModelTracker:
         # Open3D warns when the Huber delta exceeds the outlier distance; above it the two are the same
         self.loss = o3d.t.pipelines.odometry.OdometryLossParams(depth_diff_m, min(depth_huber_m, depth_diff_m), intensity_huber)
         self.criteria = [o3d.t.pipelines.odometry.OdometryConvergenceCriteria(int(i)) for i in iterations]
-        # Coarse-to-fine robustness: converge with a loose outlier distance over the pyramid,
-        # then refine at full resolution with a tight one, so far-off starts still converge
-        # and the final estimate ignores the loose band of bad correspondences.
-        self.refine_loss = (
-            o3d.t.pipelines.odometry.OdometryLossParams(
-                refine_depth_diff_m, min(depth_huber_m, refine_depth_diff_m), intensity_huber
-            )
-            if refine_depth_diff_m > 0
-            else None
-        )
-        self.refine_criteria = [o3d.t.pipelines.odometry.OdometryConvergenceCriteria(int(refine_iterations))]
         self.min_fitness = min_fitness
         self.max_translation_m = max_translation_m
         self.max_rotation_deg = max_rotation_deg
@@ -145,8 +132,6 @@ class FrameToModelTracker:
             cfg.degeneracy_threshold,
             cfg.information_stride,
             cfg.depth_sigma_m,
-            cfg.refine_depth_diff_m,
-            cfg.refine_iterations,
         )
 
     def track(
@@ -174,9 +159,6 @@ class FrameToModelTracker:
         try:
             r = odometry(source, target, K, o3c.Tensor(np.eye(4), dtype=o3c.float64), depth_scale,
                          self.depth_max_m, self.criteria, self._method, self.loss)
-            if self.refine_loss is not None:
-                r = odometry(source, target, K, r.transformation, depth_scale, self.depth_max_m,
-                             self.refine_criteria, self._method, self.refine_loss)
         except RuntimeError:
             return self._lost(stamp_ns, T_guess, t0)
         delta = r.transformation.cpu().numpy()
