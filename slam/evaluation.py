@@ -18,7 +18,7 @@ Every function is pure: inputs are never modified, results are new objects.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Literal
 
 import numpy as np
@@ -69,8 +69,12 @@ class ErrorStatistics:
             n=int(e.size),
         )
 
+    def statistics(self) -> "ErrorStatistics":
+        """The summary alone (results that extend it carry per-pose arrays too)."""
+        return ErrorStatistics(*(getattr(self, f.name) for f in fields(ErrorStatistics)))
+
     def as_dict(self) -> dict[str, float | int]:
-        return asdict(self)
+        return asdict(self.statistics())
 
 
 # -- association ----------------------------------------------------------------------------------
@@ -225,21 +229,13 @@ def _alignment(ref: Trajectory, est: Trajectory, align: bool, correct_scale: boo
 
 
 @dataclass(frozen=True)
-class AteResult:
+class AteResult(ErrorStatistics):
     """Absolute trajectory error, translation part, metres.
 
     errors: (n,) per matched pose; stamps_ns: (n,) the estimate's stamps of those poses.
     alignment: the transform applied to the estimate before comparing (identity if none).
     """
 
-    rmse: float
-    mean: float
-    median: float
-    std: float
-    min: float
-    max: float
-    sse: float
-    n: int
     errors: npt.NDArray[np.float64]
     stamps_ns: npt.NDArray[np.int64]
     alignment: Alignment
@@ -247,9 +243,6 @@ class AteResult:
     @property
     def T_ref_est(self) -> npt.NDArray[np.float64]:
         return self.alignment.matrix
-
-    def statistics(self) -> ErrorStatistics:
-        return ErrorStatistics(self.rmse, self.mean, self.median, self.std, self.min, self.max, self.sse, self.n)
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -390,7 +383,7 @@ def _inverse_rigid(T: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class RpeResult:
+class RpeResult(ErrorStatistics):
     """Relative pose error over pairs ``delta`` apart.
 
     The statistics fields are of the translation part, metres. ``rotation`` holds
@@ -399,14 +392,6 @@ class RpeResult:
     associated trajectories; stamps_ns: (K,) the estimate's stamp at each pair's start.
     """
 
-    rmse: float
-    mean: float
-    median: float
-    std: float
-    min: float
-    max: float
-    sse: float
-    n: int
     errors: npt.NDArray[np.float64]
     rotation_errors_deg: npt.NDArray[np.float64]
     rotation: ErrorStatistics
@@ -415,9 +400,6 @@ class RpeResult:
     delta: float
     delta_unit: str
     alignment: Alignment
-
-    def statistics(self) -> ErrorStatistics:
-        return ErrorStatistics(self.rmse, self.mean, self.median, self.std, self.min, self.max, self.sse, self.n)
 
     def as_dict(self) -> dict[str, object]:
         return {
