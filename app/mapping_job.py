@@ -30,7 +30,11 @@ from slam.types import SlamError
 # wheel dead reckoning alone, the fusion filter, and the original thesis's per-axis filters.
 PriorFactory = Callable[[DatasetSource, FusemapSettings], MotionPrior]
 PRIORS: dict[str, PriorFactory] = {
-    mode: (lambda source, settings, _m=mode: make_prior(_m, rig_of(getattr(source, "root", "."))))
+    mode: (
+        lambda source, settings, _m=mode: make_prior(
+            _m, rig_of(getattr(source, "root", ".")), R_camera_imu=getattr(source, "accelerometer_in_camera", None)
+        )
+    )
     for mode in MODES
 }
 
@@ -99,7 +103,8 @@ def run_mapping(
         raise
     est = trajectory_of(result)
     write_tum(out_dir / "trajectory.tum", est)
-    files = {"trajectory": "trajectory.tum"}
+    write_tum(out_dir / f"trajectory_{fusion}.tum", est)  # the same poses, named by mode for side-by-side runs
+    files = {"trajectory": "trajectory.tum", f"trajectory_{fusion}": f"trajectory_{fusion}.tum"}
     if write_mesh:
         mesh = pipeline.map.mesh(settings.mapping.mesh_weight_threshold)
         o3d.t.io.write_triangle_mesh(str(out_dir / "mesh.ply"), mesh)
@@ -123,6 +128,8 @@ def run_mapping(
         "settings": settings.model_dump(mode="json", exclude={"service"}),
         "files": files,
     }
+    if hasattr(prior, "stats"):
+        summary["prior"] = json.loads(json.dumps(prior.stats(), default=float))
     summary.update(evaluate(source.groundtruth(), est))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return MappingRun(result, est, summary, out_dir)

@@ -222,6 +222,19 @@ class TumFolderSource:
             return [ImuSample(ti, accel=r[0:3], frame_id="camera") for ti, r in zip(t, a)]
         return []
 
+    @property
+    def accelerometer_in_camera(self) -> np.ndarray | None:
+        """Rotation of TUM's accelerometer axes into the colour camera's optical frame, when the
+        folder has ``accelerometer.txt`` (and no ``imu.txt`` with its own mount).
+
+        The Kinect v1's accelerometer reads x and y opposite to the optical frame's and z along
+        it: with this rotation the specific force mapped through the ground-truth attitude of
+        freiburg1_rpy stays within 0.7 m/s^2 of a fixed up vector (any other axis assignment
+        leaves several m/s^2)."""
+        if (self.root / "imu.txt").is_file() or not (self.root / "accelerometer.txt").is_file():
+            return None
+        return np.diag([-1.0, -1.0, 1.0])
+
     def wheel_ticks(self) -> list[WheelTicks]:
         """Cumulative wheel counts from wheel.txt (t left right)."""
         p = self.root / "wheel.txt"

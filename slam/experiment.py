@@ -21,7 +21,7 @@ from slam.evaluation import ate
 from slam.fusion import FusionConfig
 from slam.measure import door_distance, length_error_pct
 from slam.motion import ConstantVelocityPrior, MotionPrior
-from slam.priors import FusedPrior, ThesisPrior, WheelPrior
+from slam.priors import FusedPrior, GravityAidedPrior, ThesisPrior, WheelPrior
 from slam.trajectory_io import Trajectory
 from slam.wheel_odometry import WheelCalibration
 
@@ -65,17 +65,21 @@ def make_prior(
     T_world_camera0: npt.NDArray[np.float64] | None = None,
     fusion_config: FusionConfig | None = None,
     force_every: int = 2,
+    R_camera_imu: npt.NDArray[np.float64] | None = None,
 ) -> MotionPrior:
-    """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` runs on vision + IMU."""
+    """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` is vision levelled
+    by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone."""
     T0 = np.eye(4) if T_world_camera0 is None else T_world_camera0
     if mode == "visual":
         return ConstantVelocityPrior(T0)
     if rig is None:
         if mode != "fused":
             raise ValueError(f"mode {mode!r} needs wheel odometry; this recording has none")
-        # No rig: no wheel odometry and no known IMU mount, so there is nothing to fuse with
-        # vision; the fused mode is then the visual mode (the filter's vision-only
-        # constant-velocity path loses hand-held fast rotations that the visual prior keeps).
+        # No rig: no wheel odometry. The full filter's vision-only constant-velocity path loses
+        # hand-held fast rotations that the visual prior keeps, so a hand-held camera keeps the
+        # visual prediction and uses its accelerometer (when the mount is known) for tilt only.
+        if R_camera_imu is not None:
+            return GravityAidedPrior(R_camera_imu, T0)
         return ConstantVelocityPrior(T0)
     if mode == "wheel":
         return WheelPrior(rig.calibration, rig.T_base_camera, T0)
@@ -105,6 +109,11 @@ def score_mode(
     """Table 7.1's columns for one mode, plus ATE and the trajectory-based length."""
     row: dict[str, Any] = {"lost_frames": int(lost_frames)}
     row["ate_rmse_m"] = float(ate(gt, est, align=True).rmse)
+    # Every mode starts at the true pose, so the error without alignment is what the map shows:
+    # a constant heading error after a turn aligns away in ATE but bends the map off the truth.
+    unaligned = ate(gt, est, align=False)
+    row["ate_unaligned_rmse_m"] = float(unaligned.rmse)
+    row["final_position_error_m"] = float(unaligned.errors[-1])
     L_est, L_gt = trajectory_length_m(est), trajectory_length_m(gt)
     row["trajectory_length_m"] = L_est
     row["trajectory_length_error_pct"] = length_error_pct(L_est, L_gt)
@@ -140,8 +149,8 @@ def table_markdown(rows: dict[str, dict[str, Any]], true_length_m: float | None,
     lines = [
         f"# {title}",
         "",
-        "| mode | mesh length [m] | error [%] | trajectory error [%] | ATE RMSE [m] | lost frames | thesis length [m] | thesis error [%] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| mode | mesh length [m] | error [%] | trajectory error [%] | ATE RMSE [m] | unaligned RMSE [m] | lost frames | thesis length [m] | thesis error [%] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for m, r in rows.items():
         L = r.get("length_m")
@@ -149,11 +158,11 @@ def table_markdown(rows: dict[str, dict[str, Any]], true_length_m: float | None,
         th = thesis.get(m)
         lines.append(
             f"| {m} | {'-' if L is None else f'{L:.3f}'} | {'-' if e is None else f'{e:+.3f}'} | "
-            f"{r['trajectory_length_error_pct']:+.3f} | {r['ate_rmse_m']:.4f} | {r['lost_frames']} | "
+            f"{r['trajectory_length_error_pct']:+.3f} | {r['ate_rmse_m']:.4f} | {r.get('ate_unaligned_rmse_m', float('nan')):.4f} | {r['lost_frames']} | "
             f"{'-' if th is None else th[0]} | {'-' if th is None else th[1]} |"
         )
     if true_length_m is not None:
-        lines.append(f"| ground truth | {true_length_m:.2f} | - | - | - | - | 43.47 | - |")
+        lines.append(f"| ground truth | {true_length_m:.2f} | - | - | - | - | - | 43.47 | - |")
     return "\n".join(lines) + "\n"
 
 

@@ -158,6 +158,12 @@ class FusionConfig:
     # Keep only directions with at least this share of the strongest direction's information: in
     # the corridor, weaker ones (along the axis, <2 %) erred by 2-6 cm per frame, not by their 5 mm.
     visual_min_normalised: float = 0.02
+    # Below this share of the strongest direction's information, a kept direction's model-error
+    # floor grows as share_ref / share (in variance): the fewer surfaces constrain a direction, the
+    # more a small error in the model (a partly observed end wall at the range limit, a door
+    # recess) moves its optimum. In the corridor, directions with 1.5-3 % share erred by 1.7-2.4 cm
+    # over 0.5 m, 3-5x the plain floor.
+    visual_weak_share: float = 0.25
     gate_probability: float = 0.9999
     # external poses
     pose_gate_probability: float = 0.99999
@@ -522,7 +528,9 @@ class FusionFilter:
         y = U.T @ r0
         Hp = U.T @ H
         floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
-        Rm = np.diag(c.visual_inflation / vals[keep]) + U.T @ floor @ U
+        share = vals[keep] / max(vals.max(), 1e-300)
+        weak = np.sqrt(np.maximum(1.0, c.visual_weak_share / np.maximum(share, 1e-12)))
+        Rm = np.diag(c.visual_inflation / vals[keep]) + (weak[:, None] * (U.T @ floor @ U) * weak[None, :])
         return self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
 
     def update_pose(

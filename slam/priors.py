@@ -4,6 +4,8 @@
   predicted camera pose (tracking's initial guess), ``correct`` feeds the visual relative
   pose and returns the fused camera pose, the pose the frame is integrated with.
 * :class:`WheelPrior`  -- dead reckoning alone; vision is ignored.
+* :class:`GravityAidedPrior` -- a hand-held camera with an accelerometer: vision's pose with
+  roll and pitch levelled towards gravity.
 * :class:`ThesisPrior` -- the original thesis's method: three independent 1-D Kalman filters
   on x, y and yaw, the fused pose forced into mapping every N frames.
 
@@ -25,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 from filterpy.kalman import KalmanFilter
 
+from slam.fusion import GRAVITY as GRAVITY_M_S2
 from slam.fusion import FilterState, FusionConfig, FusionFilter, make_T, so3_exp
 from slam.motion import ConstantVelocityPrior
 from slam.sync import SensorSync
@@ -401,7 +404,8 @@ class ThesisPrior:
 
     Each filter predicts with the wheel odometry's increment of its coordinate and is updated
     with the visual estimate of it. On every ``force_every``-th frame (and whenever tracking
-    is lost) the fused x, y, yaw -- with z, roll, pitch from vision -- is the pose the frame
+    is lost) the fused x, y, yaw -- on the start plane, or with z, roll, pitch from vision when
+    ``planar`` is off -- is the pose the frame
     is integrated with, and the wheel odometry is reset to it; otherwise vision's pose is used.
     Tracking's initial guess is the constant-velocity prediction from the integrated poses.
     """
@@ -414,10 +418,14 @@ class ThesisPrior:
         T_base_camera: npt.NDArray[np.float64] | None = None,
         T_world_camera0: npt.NDArray[np.float64] | None = None,
         force_every: int = 2,
-        visual_sigma_m: float = 0.02,
-        visual_sigma_rad: float = 0.01,
+        # The original gives no noise values ("estimated experimentally"); per frame, vision's
+        # position and yaw are trusted like this. At 2 cm / 0.01 rad the per-axis filters follow
+        # vision's yaw drift in a featureless corridor within a second and the map curls up.
+        visual_sigma_m: float = 0.05,
+        visual_sigma_rad: float = 0.05,
         wheel_sigma_per_sqrt_m: float | None = None,
         wheel_yaw_sigma_per_sqrt_m: float | None = None,
+        planar: bool = True,
     ) -> None:
         if force_every < 1:
             raise InputError(f"force_every must be a positive number of frames, got {force_every}")
@@ -430,6 +438,13 @@ class ThesisPrior:
         q = wheel_sigma_per_sqrt_m or self.calibration.noise_per_sqrt_m
         qyaw = wheel_yaw_sigma_per_sqrt_m or 2.0 * q / self.calibration.track_width_m
         self._q = (q, q, qyaw)
+        # A wheeled robot's forced pose lies on its start plane (the vehicle model is planar):
+        # height, roll and pitch stay those of the start instead of following vision, which
+        # drifts in them along a featureless corridor. planar=False takes them from vision.
+        self.planar = planar
+        T_b0 = T0 @ np.linalg.inv(self.T_base_camera)
+        self._z0 = float(T_b0[2, 3])
+        self._R_level0 = so3_exp(np.array([0.0, 0.0, -_yaw_of(T_b0[:3, :3])])) @ T_b0[:3, :3]
         self._r = (visual_sigma_m**2, visual_sigma_m**2, visual_sigma_rad**2)
         self._kf: list[KalmanFilter] = []
         T_b = T0 @ np.linalg.inv(self.T_base_camera)
@@ -496,9 +511,13 @@ class ThesisPrior:
         if force:
             x, y, yaw = (float(kf.x[0, 0]) for kf in self._kf)
             # z, roll and pitch from vision, yaw replaced: R = Rz(yaw - yaw_vis) R_vis
-            dyaw = yaw - _yaw_of(T_vis_base[:3, :3])
-            R = so3_exp(np.array([0.0, 0.0, dyaw])) @ T_vis_base[:3, :3]
-            T_base = make_T(R, [x, y, T_vis_base[2, 3]])
+            if self.planar:
+                R = so3_exp(np.array([0.0, 0.0, yaw])) @ self._R_level0
+                T_base = make_T(R, [x, y, self._z0])
+            else:
+                dyaw = yaw - _yaw_of(T_vis_base[:3, :3])
+                R = so3_exp(np.array([0.0, 0.0, dyaw])) @ T_vis_base[:3, :3]
+                T_base = make_T(R, [x, y, T_vis_base[2, 3]])
             T = T_base @ self.T_base_camera
             # the vehicle odometry is forced to the fused pose as well
             T_odom = np.linalg.inv(self.wheels.T_world_odom) @ T_base
@@ -513,3 +532,107 @@ class ThesisPrior:
 
     def stats(self) -> dict:
         return self.counters.as_dict()
+
+
+class GravityAidedPrior:
+    """A hand-held camera with an accelerometer (no wheels): vision's attitude, levelled by gravity.
+
+    Prediction is the constant-velocity model of the visual mode. After tracking, the roll and
+    pitch of the tracked pose are corrected towards the gravity direction the accelerometer
+    measured over the frame interval -- a one-step Kalman update of the attitude's tilt, with
+    vision's rotation uncertainty (``visual_floor_rad``) against the accelerometer's (noise plus
+    an allowance for unmodelled acceleration, divided by g). Intervals whose mean specific force
+    is far from g (the camera is accelerating) are not used. The rotation is about the camera
+    centre, so positions are unchanged; vision keeps yaw. The gravity direction in the world is
+    taken from the samples before the first frame (or the first interval).
+    """
+
+    name = "fused"
+
+    def __init__(
+        self,
+        R_camera_imu: npt.NDArray[np.float64],
+        T_world_camera0: npt.NDArray[np.float64] | None = None,
+        visual_floor_rad: float = 0.002,
+        accel_noise_m_s2: float = 0.05,
+        accel_motion_m_s2: float = 0.5,
+        norm_gate_m_s2: float = 1.0,
+        init_window_s: float = 0.5,
+    ) -> None:
+        R = np.asarray(R_camera_imu, dtype=np.float64)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+            raise InputError("R_camera_imu must be a 3x3 rotation (the accelerometer's axes in the camera frame)")
+        self.R_camera_imu = R
+        self.visual = ConstantVelocityPrior(T_world_camera0)
+        self.visual_floor_rad = visual_floor_rad
+        self.accel_noise_m_s2, self.accel_motion_m_s2, self.norm_gate_m_s2 = accel_noise_m_s2, accel_motion_m_s2, norm_gate_m_s2
+        self.init_window_ns = int(init_window_s * 1e9)
+        self._accel: deque[tuple[int, npt.NDArray[np.float64]]] = deque(maxlen=20000)
+        self._g_world: npt.NDArray[np.float64] | None = None
+        self._t_prev: int | None = None
+        self.counters = _PriorCounters()
+        self.used_intervals = 0
+        self.skipped_intervals = 0  # accelerating, or no sample in the interval
+        self.max_correction_deg = 0.0
+
+    def add_wheel_ticks(self, ticks: WheelTicks) -> None:
+        return None
+
+    def add_pose(self, pose: PoseStamped) -> None:
+        return None
+
+    def add_imu(self, sample: ImuSample) -> None:
+        if sample.accel is not None:
+            self._accel.append((sample.stamp_ns, np.asarray(sample.accel, dtype=np.float64)))
+
+    def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
+        return self.visual.predict(stamp_ns)
+
+    def _mean_accel(self, t0: int, t1: int) -> tuple[npt.NDArray[np.float64], float] | None:
+        a = [v for t, v in self._accel if t0 < t <= t1]
+        if not a:
+            return None
+        A = np.array(a)
+        return A.mean(axis=0), float(np.linalg.norm(A.std(axis=0)))
+
+    def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
+        self.counters.frames += 1
+        T = np.array(result.T_world_camera if result.ok else result.T_initial_guess, dtype=np.float64)
+        if not result.ok and result.status != "first":
+            self.counters.tracking_lost += 1
+            self.counters.mark_visual_failure(self.counters.frames - 1)
+        t1 = result.stamp_ns
+        t0 = self._t_prev if self._t_prev is not None else t1 - self.init_window_ns
+        self._t_prev = t1
+        m = self._mean_accel(t0, t1)
+        if m is None:
+            self.skipped_intervals += 1
+        elif self._g_world is None:
+            u = self.R_camera_imu @ m[0]
+            self._g_world = T[:3, :3] @ (u / np.linalg.norm(u))  # "up" (specific force at rest) in the world
+        elif abs(np.linalg.norm(m[0]) - GRAVITY_M_S2) > self.norm_gate_m_s2:
+            self.skipped_intervals += 1
+        else:
+            T = self._level(T, m[0], m[1], result.ok)
+            self.used_intervals += 1
+        return self.visual.correct(TrackingResult(result.stamp_ns, T, T, 1.0, 0.0, np.zeros((6, 6)), "ok"))
+
+    def _level(self, T: npt.NDArray[np.float64], accel: npt.NDArray[np.float64], spread: float, tracked: bool) -> npt.NDArray[np.float64]:
+        assert self._g_world is not None
+        u_meas = self.R_camera_imu @ accel
+        u_meas /= np.linalg.norm(u_meas)
+        u_pred = T[:3, :3].T @ self._g_world
+        e = np.cross(u_pred, u_meas)  # small-angle tilt error, camera frame
+        var_g = (self.accel_noise_m_s2**2 + self.accel_motion_m_s2**2 + spread**2) / GRAVITY_M_S2**2
+        var_v = self.visual_floor_rad**2 if tracked else 1e-2  # lost: the guess's attitude is weak
+        phi = -(var_v / (var_v + var_g)) * e  # only the tilt (perpendicular to gravity) is observed
+        self.max_correction_deg = max(self.max_correction_deg, math.degrees(float(np.linalg.norm(phi))))
+        out = T.copy()
+        out[:3, :3] = T[:3, :3] @ so3_exp(phi)
+        return out
+
+    def stats(self) -> dict:
+        d = self.counters.as_dict()
+        d.update(gravity_intervals_used=self.used_intervals, gravity_intervals_skipped=self.skipped_intervals,
+                 max_tilt_correction_deg=self.max_correction_deg)
+        return d

@@ -55,6 +55,12 @@ class MotionScript:
     start_xy_yaw: tuple[float, float, float]
     segments: tuple[Segment, ...]
 
+    @property
+    def cruise_speed_m_s(self) -> float:
+        """The fastest speed of the script's drives (its cruise speed)."""
+        speeds = [s.max_speed_m_s for s in self.segments if s.distance_m]
+        return max(speeds) if speeds else 0.0
+
     def with_cruise_speed(self, speed_m_s: float | None) -> "MotionScript":
         if speed_m_s is None:
             return self

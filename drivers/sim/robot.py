@@ -12,7 +12,7 @@ the ground truth follows the real travel.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -32,9 +32,25 @@ def true_calibration(robot: RobotConfig) -> WheelCalibration:
     )
 
 
-def nominal_calibration(robot: RobotConfig, errors: CalibrationErrorConfig) -> WheelCalibration:
-    """The calibration the user is given: the true one with the configured scale errors."""
-    return true_calibration(robot).with_errors(1.0 + errors.linear_error, 1.0 + errors.track_error)
+def slip_noise_per_sqrt_m(slip: WheelNoiseConfig, speed_m_s: float) -> float:
+    """Std of one wheel's travel error per sqrt(metre) that the slip model produces at a cruise speed.
+
+    A Gauss-Markov fraction (std sigma, correlation time tau) integrated over a drive of D metres at
+    speed v has variance sigma^2 * 2 tau * v * D for D >> v tau, so the figure is sigma * sqrt(2 tau v).
+    This is what a calibration against a reference run would report as the residual noise.
+    """
+    if not slip.slip_enabled or slip.slip_sigma <= 0:
+        return 1e-4  # tick quantisation only
+    return max(1e-4, slip.slip_sigma * math.sqrt(2.0 * slip.slip_tau_s * max(speed_m_s, 1e-3)))
+
+
+def nominal_calibration(
+    robot: RobotConfig, errors: CalibrationErrorConfig, noise_per_sqrt_m: float | None = None
+) -> WheelCalibration:
+    """The calibration the user is given: the true one with the configured scale errors, and the
+    wheel noise figure a calibration run would have measured (``noise_per_sqrt_m``; None keeps the default)."""
+    cal = true_calibration(robot).with_errors(1.0 + errors.linear_error, 1.0 + errors.track_error)
+    return cal if noise_per_sqrt_m is None else replace(cal, noise_per_sqrt_m=float(noise_per_sqrt_m))
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from drivers.sim.motion import MotionScript, Profile, script_for
 from drivers.sim.noise import NoiseBank, apply_colour_noise, apply_depth_noise
 from drivers.sim.renderer import Renderer
 from drivers.sim.robot import (
-    DriveRecord, compose_planar, drive, interpolate_planar, nominal_calibration, planar_to_matrices, true_calibration,
+    DriveRecord, compose_planar, drive, interpolate_planar, nominal_calibration, planar_to_matrices, slip_noise_per_sqrt_m, true_calibration,
 )
 from drivers.sim.worlds import World, make_world
 from slam.types import ImuSample, RgbdFrame, WheelTicks
@@ -65,7 +65,8 @@ class SimRun:
         return cls(
             config, world, cam, script, profile, rec, imu, frame_times,
             base_camera_transform(config.robot), base_imu_transform(config.robot),
-            true_calibration(config.robot), nominal_calibration(config.robot, config.calibration_error),
+            true_calibration(config.robot),
+            nominal_calibration(config.robot, config.calibration_error, slip_noise_per_sqrt_m(config.noise.wheel, script.cruise_speed_m_s)),
         )
 
     # --- time ---------------------------------------------------------------------------------

@@ -221,7 +221,7 @@ def test_gyro_bias_is_estimated_while_standing_still():
 
 def test_visual_floor_keeps_a_dense_alignment_from_looking_exact():
     # a dense alignment's information claims ~0.03 mm; the floor (5 mm) is what the tracker achieves
-    huge = np.diag([1e9] * 3 + [1e10] * 3)
+    huge = np.diag([1e10] * 6)  # every direction equally constrained
     delta_of = lambda f: np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, 0.004])
     sigma_after = {}
     for floor in (0.0, 0.005):
@@ -233,6 +233,23 @@ def test_visual_floor_keeps_a_dense_alignment_from_looking_exact():
         sigma_after[floor] = math.sqrt(fwd @ f.P[:3, :3] @ fwd)
     assert sigma_after[0.0] < 3e-4  # the information alone (plus the reference's own 0.1 mm)
     assert 0.003 < sigma_after[0.005] < 0.006  # about the floor: the prediction alone is far less certain
+
+
+def test_weakly_constrained_direction_gets_a_larger_model_error():
+    # camera z constrained by 3 % of the strongest direction's information (a corridor's axis
+    # with a door recess in view): kept, but trusted less than the same direction at full share
+    sigma = {}
+    for share in (1.0, 0.03):
+        f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+        f.predict_constant_velocity(100_000_000)
+        info = np.diag([1e10] * 6)
+        info[2, 2] = 1e10 * share
+        delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera
+        assert f.update_relative_camera(delta, info).accepted
+        fwd = T_BC[:3, 2]
+        sigma[share] = math.sqrt(fwd @ f.P[:3, :3] @ fwd)
+    ratio = sigma[0.03] / sigma[1.0]
+    assert 2.0 < ratio < math.sqrt(0.25 / 0.03) * 1.1  # floor scaled by sqrt(share_ref / share)
 
 
 def test_direction_far_weaker_than_the_strongest_is_not_used():

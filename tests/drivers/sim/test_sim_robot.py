@@ -104,3 +104,17 @@ def test_accelerometer_sees_the_centripetal_acceleration_on_arcs():
     expected_y = cmd["v"] * cmd["w"] + cmd["alpha"] * rx - cmd["w"] ** 2 * ry
     assert np.allclose(run.imu.accel[:, 1], expected_y)
     assert np.abs(run.imu.accel[turning, 1]).min() > 0.2
+
+
+def test_the_nominal_calibration_carries_the_slip_models_noise_figure():
+    import math
+
+    from drivers.sim.config import WheelNoiseConfig
+    from drivers.sim.robot import slip_noise_per_sqrt_m
+
+    slip = WheelNoiseConfig(slip_sigma=0.001, slip_tau_s=0.5)
+    assert math.isclose(slip_noise_per_sqrt_m(slip, 0.5), 0.001 * math.sqrt(0.5), rel_tol=1e-12)
+    assert slip_noise_per_sqrt_m(WheelNoiseConfig(slip_enabled=False), 0.5) == 1e-4
+    robot = RobotConfig()
+    cal = nominal_calibration(robot, CalibrationErrorConfig(), 0.0007)
+    assert cal.noise_per_sqrt_m == 0.0007 and cal.radius_left_m == nominal_calibration(robot, CalibrationErrorConfig()).radius_left_m
