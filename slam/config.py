@@ -50,8 +50,20 @@ class TrackingConfig(_Section):
     degeneracy_threshold: float = Field(
         0.003, ge=0, description="smallest normalised eigenvalue of the information matrix below which a direction is unconstrained"
     )
-    information_stride: int = Field(4, ge=1, description="pixel stride of the information-matrix estimate")
+    information_stride: int = Field(
+        8, ge=1,
+        description="spacing, in full-resolution pixels, of the depth residuals the information matrix treats as independent "
+        "(about a structured-light sensor's correlation window); the same at every tracking scale",
+    )
     depth_sigma_m: float = Field(0.01, gt=0, description="residual std used to scale the information matrix")
+    features: bool = Field(True, description="combine dense tracking with ORB + PnP against the previous frame, by information")
+    feature_matcher: Literal["orb", "flow"] = Field(
+        "orb", description="orb: ORB descriptors matched across frames; flow: corners tracked by pyramidal Lucas-Kanade"
+    )
+    feature_count: int = Field(1000, ge=10, description="keypoints per frame (ORB features, or corners for flow), full resolution")
+    feature_ransac_px: float = Field(2.0, gt=0, description="PnP RANSAC inlier reprojection error (pixels, full resolution)")
+    feature_min_inliers: int = Field(20, ge=6, description="fewer PnP inliers than this and the feature term is skipped")
+    feature_weight: float = Field(1.0, gt=0, description="scale of the feature term's information against the dense term's")
 
     @field_validator("iterations")
     @classmethod

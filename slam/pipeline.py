@@ -156,8 +156,11 @@ class MappingPipeline:
         if self.map.empty:
             result = TrackingResult(f.stamp_ns, guess, guess, 1.0, 0.0, np.zeros((6, 6)), "first")
         else:
-            result = self.tracker.track(f.stamp_ns, t_depth, t_colour, self.track_intrinsics, self.map, guess, f.depth_scale)
+            result = self.tracker.track(
+                f.stamp_ns, t_depth, t_colour, self.track_intrinsics, self.map, guess, f.depth_scale, frame=f
+            )
         T = self.prior.correct(result)
+        self.tracker.set_reference(T, f)
         if self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
         self._count += 1

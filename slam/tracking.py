@@ -1,10 +1,16 @@
-"""Frame-to-model dense tracking against the ray-cast TSDF model.
+"""Frame-to-model dense tracking against the ray-cast TSDF model, combined with sparse features.
 
 Each frame: render the model from the initial guess, run Open3D's multi-scale RGB-D
 odometry from the identity (input frame -> rendered model), compose with the guess,
 then judge the result: fitness, jump from the guess, and the information matrix of
 the point-to-plane problem, whose smallest eigen-directions flag degenerate
 geometry (a white corridor leaves motion along its axis unconstrained).
+
+Point-to-plane alignment barely sees motion along the surfaces in view, so under fast
+rotation it trades rotation for translation. When enabled, ORB + PnP against the previous
+frame (``slam.features``) gives a second estimate of the pose that pins down exactly that
+image-plane motion; the reported pose is the information-weighted combination of both.
+``information``, ``status`` and ``degenerate_directions`` stay those of the dense problem.
 """
 
 from __future__ import annotations
@@ -17,8 +23,9 @@ import open3d as o3d
 import open3d.core as o3c
 
 from slam.config import TrackingConfig
+from slam.features import FeatureEstimate, FeatureFrame, FeatureOdometry, fuse_poses
 from slam.mapping import RaycastImages, TsdfMap
-from slam.types import CameraIntrinsics, InputError, TrackingResult
+from slam.types import CameraIntrinsics, InputError, RgbdFrame, TrackingResult
 
 _METHODS = {
     "point-to-plane": o3d.t.pipelines.odometry.Method.PointToPlane,
@@ -100,6 +107,8 @@ class FrameToModelTracker:
         degeneracy_threshold: float = 0.003,
         information_stride: int = 4,
         depth_sigma_m: float = 0.01,
+        features: FeatureOdometry | None = None,
+        feature_weight: float = 1.0,
     ) -> None:
         if method not in _METHODS:
             raise InputError(f"unknown tracking method {method!r}; choose one of {', '.join(_METHODS)}")
@@ -116,6 +125,11 @@ class FrameToModelTracker:
         self.degeneracy_threshold = degeneracy_threshold
         self.information_stride = information_stride
         self.depth_sigma_m = depth_sigma_m
+        self.features = features
+        self.feature_weight = feature_weight
+        self._reference: tuple[FeatureFrame, npt.NDArray[np.float64]] | None = None
+        self._pending: FeatureFrame | None = None
+        self.last_feature_estimate: FeatureEstimate | None = None
 
     @classmethod
     def from_config(cls, cfg: TrackingConfig) -> "FrameToModelTracker":
@@ -130,9 +144,31 @@ class FrameToModelTracker:
             cfg.max_translation_m,
             cfg.max_rotation_deg,
             cfg.degeneracy_threshold,
-            cfg.information_stride,
+            max(1, round(cfg.information_stride * cfg.scale)),
             cfg.depth_sigma_m,
+            FeatureOdometry(cfg.feature_count, cfg.feature_ransac_px, min_inliers=cfg.feature_min_inliers,
+                            depth_max_m=cfg.depth_max_m, matcher=cfg.feature_matcher) if cfg.features else None,
+            cfg.feature_weight,
         )
+
+    def _extract(self, frame: RgbdFrame) -> FeatureFrame | None:
+        if self.features is None:
+            return None
+        if self._pending is not None and self._pending.stamp_ns == frame.stamp_ns:
+            return self._pending
+        depth_m = np.asarray(frame.depth, dtype=np.float32) / np.float32(frame.depth_scale)
+        self._pending = self.features.extract(frame.colour, depth_m, frame.intrinsics, frame.stamp_ns)
+        return self._pending
+
+    def set_reference(self, T_world_camera: npt.NDArray[np.float64], frame: RgbdFrame | None = None) -> None:
+        """The frame just integrated at ``T_world_camera`` becomes the reference of the next frame's feature term.
+
+        ``frame`` (prepared, full resolution) is needed when it was not passed to :meth:`track`.
+        """
+        if self.features is None:
+            return
+        f = self._extract(frame) if frame is not None else self._pending
+        self._reference = None if f is None else (f, np.asarray(T_world_camera, dtype=np.float64).copy())
 
     def track(
         self,
@@ -143,9 +179,14 @@ class FrameToModelTracker:
         tsdf: TsdfMap,
         T_guess: npt.NDArray[np.float64],
         depth_scale: float,
+        frame: RgbdFrame | None = None,
     ) -> TrackingResult:
-        """Track one frame (uint16 depth at depth_scale, colour uint8, at ``intrinsics``' size) from ``T_guess``."""
+        """Track one frame (uint16 depth at depth_scale, colour uint8, at ``intrinsics``' size) from ``T_guess``.
+
+        ``frame``: the same frame prepared at full resolution, for the feature term (when enabled).
+        """
         t0 = time.perf_counter()
+        self.last_feature_estimate = None
         T_guess = np.asarray(T_guess, dtype=np.float64)
         if not np.all(np.isfinite(T_guess)):
             raise InputError("tracking's initial guess contains NaN; the motion prior diverged")
@@ -166,16 +207,26 @@ class FrameToModelTracker:
         if (
             not np.all(np.isfinite(delta))
             or fitness < self.min_fitness
-            or np.linalg.norm(delta[:3, 3]) > self.max_translation_m
-            or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg
+            or self._jump_too_large(delta)
         ):
             return self._lost(stamp_ns, T_guess, t0, fitness, rmse)
         model_depth = model.depth.as_tensor().cpu().numpy().reshape(intrinsics.height, intrinsics.width) / depth_scale
         info, n = point_to_plane_information(model_depth, intrinsics, self.information_stride, self.depth_sigma_m)
         eig, weak = degeneracy(info, n, self.depth_sigma_m, self.degeneracy_threshold)
+        T = T_guess @ delta
+        if frame is not None and self.features is not None and self._reference is not None:
+            cur = self._extract(frame)
+            ref, T_world_ref = self._reference
+            est = (self.features.relative_pose(ref, cur, frame.intrinsics, np.linalg.inv(T_world_ref) @ T)
+                   if cur is not None else None)
+            if est is not None and self._jump_too_large(np.linalg.inv(T) @ T_world_ref @ est.T_ref_cur):
+                est = None  # a gross mismatch (e.g. repeated texture): keep the dense pose
+            self.last_feature_estimate = est
+            if est is not None:
+                T = fuse_poses(T, info, T_world_ref @ est.T_ref_cur, self.feature_weight * est.information)
         return TrackingResult(
             stamp_ns=stamp_ns,
-            T_world_camera=T_guess @ delta,
+            T_world_camera=T,
             T_initial_guess=T_guess,
             fitness=fitness,
             inlier_rmse=rmse,
@@ -185,6 +236,9 @@ class FrameToModelTracker:
             degenerate_directions=weak,
             seconds=time.perf_counter() - t0,
         )
+
+    def _jump_too_large(self, delta: npt.NDArray[np.float64]) -> bool:
+        return bool(np.linalg.norm(delta[:3, 3]) > self.max_translation_m or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg)
 
     def _lost(self, stamp_ns: int, T_guess: np.ndarray, t0: float, fitness: float = 0.0, rmse: float = 0.0) -> TrackingResult:
         return TrackingResult(

@@ -16,8 +16,12 @@ from drivers.registry import open_dataset
 from slam.types import SlamError
 
 # The documented fast preset: coarser voxels (1.5 cm, truncation 4 voxels) make integration and ray
-# casting cheaper; tracking stays at half resolution, integration at full.
-FAST_PRESET: dict[str, Any] = {"mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4}}
+# casting cheaper; the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
+# descriptors; tracking stays at half resolution, integration at full.
+FAST_PRESET: dict[str, Any] = {
+    "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4},
+    "tracking": {"feature_matcher": "flow", "feature_count": 500},
+}
 
 
 def _overrides(device: str | None, method: str | None, voxel: float | None, scale: float | None, fast: bool) -> dict[str, Any]:
@@ -42,7 +46,7 @@ def map_command(
     method: Annotated[Optional[str], typer.Option(help="tracking: point-to-plane | intensity | hybrid")] = None,
     voxel_size: Annotated[Optional[float], typer.Option("--voxel-size", help="TSDF voxel size, metres")] = None,
     tracking_scale: Annotated[Optional[float], typer.Option(help="tracking resolution factor (0.5 = half)")] = None,
-    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels (about 1.3x the default's fps)")] = False,
+    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, optical-flow features (about 1.2x the default's fps)")] = False,
     fusion: Annotated[str, typer.Option(help=f"use of external data: {' | '.join(PRIORS)}")] = "visual",
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML settings file")] = None,
     max_frames: Annotated[int, typer.Option(help="stop after N frames (0 = all)")] = 0,

@@ -1,0 +1,116 @@
+import cv2
+import numpy as np
+import pytest
+
+from drivers.tum import TumFolderSource
+from slam.camera import CameraModel
+from slam.config import CameraConfig, EngineConfig, TrackingConfig
+from slam.features import FeatureOdometry, fuse_poses, reprojection_information, se3_exp, se3_log
+from slam.pipeline import MappingPipeline
+from slam.tracking import FrameToModelTracker
+from slam.types import CameraIntrinsics, InputError
+
+K = CameraIntrinsics(640, 480, 520.0, 520.0, 319.5, 239.5)
+
+
+def _project(T_world_camera: np.ndarray, X_world: np.ndarray) -> np.ndarray:
+    T_cw = np.linalg.inv(T_world_camera)
+    p = X_world @ T_cw[:3, :3].T + T_cw[:3, 3]
+    return np.stack([K.fx * p[:, 0] / p[:, 2] + K.cx, K.fy * p[:, 1] / p[:, 2] + K.cy], axis=1)
+
+
+def test_reprojection_information_is_the_gauss_newton_matrix_of_a_right_perturbation():
+    rng = np.random.default_rng(1)
+    X = np.column_stack([rng.uniform(-1, 1, 50), rng.uniform(-0.8, 0.8, 50), rng.uniform(1, 3, 50)])
+    T = se3_exp(np.array([0.02, -0.01, 0.03, 0.01, -0.02, 0.005]))
+    X_cam = X @ np.linalg.inv(T)[:3, :3].T + np.linalg.inv(T)[:3, 3]
+    J = np.zeros((100, 6))
+    eps = 1e-6
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = eps
+        J[:, k] = ((_project(T @ se3_exp(d), X) - _project(T @ se3_exp(-d), X)) / (2 * eps)).ravel()
+    H = reprojection_information(X_cam, K, sigma_px=2.0)
+    assert np.allclose(H, J.T @ J / 4.0, rtol=1e-4, atol=1e-3 * np.abs(H).max())
+
+
+def test_fusion_weights_each_estimate_by_its_information():
+    T_a = se3_exp(np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    T_b = se3_exp(np.array([0.2, 0.05, 0.0, 0.0, 0.0, 0.0]))
+    I = np.eye(6)
+    # equal information: halfway
+    assert np.allclose(se3_log(fuse_poses(T_a, I, T_b, I))[:2], [0.15, 0.025])
+    # no information on one side: the other estimate
+    assert np.allclose(fuse_poses(T_a, I, T_b, np.zeros((6, 6))), T_a)
+    # a direction only b constrains (y) comes from b, the rest from a
+    H_a = np.diag([1e6, 0, 1e6, 1e6, 1e6, 1e6])
+    fused = se3_log(fuse_poses(T_a, H_a, T_b, np.eye(6)))
+    assert np.allclose(fused[:2], [0.1, 0.05], atol=1e-5)
+
+
+def _frames(root, n):
+    src = TumFolderSource.open(root, max_frames=n)
+    cam = CameraModel.from_config(src.intrinsics, CameraConfig())
+    return [cam.prepare(f) for f in src]
+
+
+def test_pnp_recovers_a_known_rotation_of_a_real_image(fr1_desk9):
+    f = _frames(fr1_desk9, 1)[0]
+    Kf = f.intrinsics
+    depth_m = np.asarray(f.depth, np.float32) / np.float32(f.depth_scale)
+    # the camera turns 2 degrees about its vertical axis: the image moves by the homography K R^T K^-1
+    T_ref_cur = se3_exp(np.array([0.0, 0.0, 0.0, 0.0, np.radians(2.0), 0.0]))
+    H = Kf.matrix @ T_ref_cur[:3, :3].T @ np.linalg.inv(Kf.matrix)
+    turned = cv2.warpPerspective(np.asarray(f.colour), H, (Kf.width, Kf.height), flags=cv2.INTER_LINEAR)
+    odo = FeatureOdometry(1000)
+    ref = odo.extract(f.colour, depth_m, Kf)
+    cur = odo.extract(turned, np.zeros_like(depth_m), Kf)
+    est = odo.relative_pose(ref, cur, Kf)
+    assert est is not None and est.inliers > 100
+    err = se3_log(np.linalg.inv(T_ref_cur) @ est.T_ref_cur)
+    assert np.degrees(np.linalg.norm(err[3:])) < 0.1
+    assert np.linalg.norm(err[:3]) < 0.005
+    assert np.all(np.linalg.eigvalsh(est.information) > 0)
+
+
+def test_flow_matching_agrees_with_descriptor_matching(fr1_desk9):
+    a, b = _frames(fr1_desk9, 2)
+    poses = []
+    for matcher in ("orb", "flow"):
+        odo = FeatureOdometry(800, matcher=matcher)
+        fa = odo.extract(a.colour, np.asarray(a.depth, np.float32) / a.depth_scale, a.intrinsics)
+        fb = odo.extract(b.colour, np.asarray(b.depth, np.float32) / b.depth_scale, b.intrinsics)
+        est = odo.relative_pose(fa, fb, a.intrinsics, np.eye(4))
+        assert est is not None and est.inliers >= 50
+        poses.append(est.T_ref_cur)
+    d = se3_log(np.linalg.inv(poses[0]) @ poses[1])
+    assert np.linalg.norm(d[:3]) < 0.01 and np.degrees(np.linalg.norm(d[3:])) < 0.5
+
+
+def test_too_few_features_give_no_estimate_not_a_wild_pose():
+    odo = FeatureOdometry(500)
+    blank = np.full((K.height, K.width, 3), 128, np.uint8)
+    f = odo.extract(blank, np.full((K.height, K.width), 1.5, np.float32), K)
+    assert odo.relative_pose(f, f, K) is None
+
+
+def test_feature_odometry_explains_bad_settings():
+    with pytest.raises(InputError, match="orb or flow"):
+        FeatureOdometry(matcher="sift")
+    with pytest.raises(InputError, match="camera's size"):
+        FeatureOdometry().extract(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 10), np.float32), K)
+
+
+def test_information_stride_is_in_full_resolution_pixels():
+    assert FrameToModelTracker.from_config(TrackingConfig(scale=0.5)).information_stride == 4
+    assert FrameToModelTracker.from_config(TrackingConfig(scale=1.0)).information_stride == 8
+
+
+def test_the_tracker_fuses_features_only_with_a_reference_frame(fr1_desk9):
+    src = TumFolderSource.open(fr1_desk9, max_frames=3)
+    p = MappingPipeline.from_config(src.intrinsics, EngineConfig())
+    p.run(src)
+    assert p.tracker.last_feature_estimate is not None and p.tracker.last_feature_estimate.inliers > 50
+    off = MappingPipeline.from_config(src.intrinsics, EngineConfig(tracking=TrackingConfig(features=False)))
+    r = off.run(src)
+    assert off.tracker.features is None and off.tracker.last_feature_estimate is None and r.lost_frames == 0
