@@ -1,5 +1,5 @@
 # fusemap: the two commands of the README.
-#   make demo   set up, simulate the robot in the corridor world and map it (the main job)
+#   make demo   set up, simulate the robot in the lab world and map it (the main job)
 #   make test   set up and run every test (Python suite, firmware host tests and cross build, lints)
 .PHONY: setup demo test lint bench clean
 

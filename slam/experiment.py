@@ -145,7 +145,8 @@ def error_along_distance(est: Trajectory, gt: Trajectory) -> tuple[npt.NDArray[n
 
 def table_markdown(rows: dict[str, dict[str, Any]], true_length_m: float | None, title: str) -> str:
     """Table 7.1 side by side with this run."""
-    thesis = {"visual": (42.30, 2.70), "wheel": (43.02, 1.04), "fused": (43.29, 0.41)}
+    # the thesis's Table 7.1 (its corridor); other worlds have no counterpart
+    thesis = {"visual": (42.30, 2.70), "wheel": (43.02, 1.04), "fused": (43.29, 0.41)} if true_length_m is not None else {}
     lines = [
         f"# {title}",
         "",

@@ -159,10 +159,10 @@ class FusionConfig:
     # the corridor, weaker ones (along the axis, <2 %) erred by 2-6 cm per frame, not by their 5 mm.
     visual_min_normalised: float = 0.02
     # Below this share of the strongest direction's information, a kept direction's model-error
-    # floor grows as share_ref / share (in variance): the fewer surfaces constrain a direction, the
+    # floor (its std) grows as share_ref / share: the fewer surfaces constrain a direction, the
     # more a small error in the model (a partly observed end wall at the range limit, a door
-    # recess) moves its optimum. In the corridor, directions with 1.5-3 % share erred by 1.7-2.4 cm
-    # over 0.5 m, 3-5x the plain floor.
+    # recess) moves its optimum. In the corridor, along-axis estimates with 1-3 % share erred by
+    # 2-9 cm per frame, 4-18x the plain floor.
     visual_weak_share: float = 0.25
     gate_probability: float = 0.9999
     # external poses
@@ -529,9 +529,44 @@ class FusionFilter:
         Hp = U.T @ H
         floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
         share = vals[keep] / max(vals.max(), 1e-300)
-        weak = np.sqrt(np.maximum(1.0, c.visual_weak_share / np.maximum(share, 1e-12)))
+        weak = np.maximum(1.0, c.visual_weak_share / np.maximum(share, 1e-12))
         Rm = np.diag(c.visual_inflation / vals[keep]) + (weak[:, None] * (U.T @ floor @ U) * weak[None, :])
+        Rm = Rm + U.T @ self._weak_translation_covariance(Lam) @ U
+        if gate:
+            # each direction is also gated on its own: a gross error confined to one direction
+            # (the corridor's axis as an end wall comes into range) is not diluted by five that
+            # agree; such a tracking result is suspect as a whole and is not used
+            S = Hp @ x.P @ Hp.T + Rm
+            d2 = y**2 / np.diag(S)
+            if np.any(d2 > chi2.ppf(c.gate_probability, 1)):
+                return UpdateReport(False, float(d2.max()), len(y), "a direction rejected by the per-direction gate")
         return self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
+
+    def _weak_translation_covariance(self, Lam: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Extra (6, 6) covariance along the translations the alignment barely constrains.
+
+        The translation information left once rotation is solved for (the Schur complement)
+        says how well each translation direction is pinned on its own; eigen-directions of the
+        full matrix mix translation with rotation, so a direction led by a well-measured rotation
+        can carry a corridor's axis along with it. Translations holding less than
+        ``visual_weak_share`` of the best one's information get a model error whose std grows
+        as ``visual_floor_m * share_ref / share``, in whatever direction of the measurement they
+        appear."""
+        c = self.cfg
+        Itt, Itr, Irr = Lam[:3, :3], Lam[:3, 3:], Lam[3:, 3:]
+        try:
+            Mt = Itt - Itr @ np.linalg.solve(Irr, Itr.T)
+        except np.linalg.LinAlgError:
+            Mt = Itt
+        mv, mvec = np.linalg.eigh(0.5 * (Mt + Mt.T))
+        share = np.maximum(mv, 0.0) / max(float(mv.max()), 1e-300)
+        out = np.zeros((6, 6))
+        for j in range(3):
+            if share[j] < c.visual_weak_share:
+                sig = min(c.visual_floor_m * c.visual_weak_share / max(float(share[j]), 1e-6), 10.0)
+                d = np.concatenate([mvec[:, j], np.zeros(3)])
+                out += sig**2 * np.outer(d, d)
+        return out
 
     def update_pose(
         self, T_world_child: npt.NDArray[np.float64], covariance: npt.NDArray[np.float64], T_base_child: npt.NDArray[np.float64]

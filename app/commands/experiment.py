@@ -81,6 +81,10 @@ def experiment(
     true_length = run.world.door_distance_m if doors else None
     overrides: dict[str, Any] = {
         "mapping": {"voxel_size_m": voxel_size, "block_count": 30000},
+        # track at the pixel count `fusemap map` tracks full-resolution frames at (half): the
+        # recorded images are already scaled, and a quarter-resolution Kinect v2 (128x106)
+        # loses tracking even in the furnished lab
+        "tracking": {"scale": min(1.0, 0.5 / scale)},
     }
     if device:
         overrides["device"] = device

@@ -249,7 +249,7 @@ def test_weakly_constrained_direction_gets_a_larger_model_error():
         fwd = T_BC[:3, 2]
         sigma[share] = math.sqrt(fwd @ f.P[:3, :3] @ fwd)
     ratio = sigma[0.03] / sigma[1.0]
-    assert 2.0 < ratio < math.sqrt(0.25 / 0.03) * 1.1  # floor scaled by sqrt(share_ref / share)
+    assert 4.0 < ratio < (0.25 / 0.03) * 1.1  # floor's std scaled by share_ref / share
 
 
 def test_direction_far_weaker_than_the_strongest_is_not_used():
@@ -301,3 +301,48 @@ def test_flat_floor_pulls_height_and_tilt_back_to_the_ground_plane():
     assert math.atan2(T[1, 0], T[0, 0]) == pytest.approx(yaw0, abs=0.02)  # heading not touched much
     assert np.allclose(T[:2, 3], [1.0, 2.0], atol=0.02)
     assert f.P[2, 2] < before[2, 2] and _is_spd(f.P)
+
+
+def _corridor_information(axis_share: float) -> np.ndarray:
+    """Point-to-plane information of a camera looking down a corridor (optical z along its axis):
+    walls (normals +-x), floor and ceiling (+-y) over 1-6 m, and a little of an end wall (z)."""
+    rows = []
+    for z in np.linspace(1.0, 6.0, 30):
+        for n, p in (((1, 0, 0), (-1.0, 0.0, z)), ((-1, 0, 0), (1.0, 0.0, z)), ((0, 1, 0), (0.0, -1.0, z)), ((0, -1, 0), (0.0, 1.5, z))):
+            n, p = np.array(n, float), np.array(p, float)
+            rows.append(np.concatenate([n, np.cross(p, n)]))
+    J = np.array(rows)
+    info = J.T @ J / 0.01**2
+    end = np.concatenate([[0.0, 0.0, 1.0], np.cross([0.3, 0.2, 6.0], [0.0, 0.0, 1.0])])
+    return info + axis_share * info.max() * np.outer(end, end)
+
+
+def test_a_corridors_axis_moves_the_estimate_little_even_where_rotation_carries_it():
+    fwd = T_BC[:3, 2]
+    moved = {}
+    for weak_share in (0.0, 0.25):
+        f = FusionFilter(np.eye(4), 0, 0.5, T_BC).with_config(visual_weak_share=weak_share, visual_min_normalised=0.0)
+        f.predict_constant_velocity(100_000_000)
+        before = f.x.p.copy()
+        delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, 0.03])
+        rep = f.update_relative_camera(delta, _corridor_information(0.01), gate=False)
+        assert rep.accepted
+        moved[weak_share] = float(fwd @ (f.x.p - before))
+    assert moved[0.0] > 0.02  # trusted as the information says: most of the 3 cm is taken
+    assert moved[0.25] < 0.25 * moved[0.0]  # the weak axis is a weak measurement
+
+
+def test_an_outlier_in_one_direction_is_not_diluted_by_the_others():
+    from scipy.stats import chi2
+
+    base = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    base.predict_constant_velocity(100_000_000)
+    for dz in np.linspace(0.01, 1.0, 400):
+        f = base.with_config()
+        delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, dz])
+        rep = f.update_relative_camera(delta, INFO)
+        if not rep.accepted:
+            break
+    assert not rep.accepted and "per-direction" in rep.reason
+    # rejected while the six-direction test alone would still have let it through
+    assert chi2.ppf(0.9999, 1) < rep.mahalanobis2 < chi2.ppf(0.9999, 6)
