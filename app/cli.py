@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 
 import typer
@@ -16,6 +17,8 @@ for _name in COMMAND_MODULES:
 
 
 def main() -> None:
+    # a crash inside a native library (Open3D, OpenCV) prints the Python stack that led to it
+    faulthandler.enable()
     app()
 
 
