@@ -161,11 +161,72 @@ class TsdfMap:
         col = o3d.t.geometry.Image(out["color"]) if colour else o3d.t.geometry.Image(out["depth"])
         return RaycastImages(depth, col, intrinsics)
 
+    # Open3D 0.20's marching cubes crashes the process (SIGSEGV, not an exception) on grids of
+    # some tens of thousands of blocks (seen at 43k and 54k, 6 GB resident of 24); larger maps
+    # are meshed in slabs of at most this many blocks.
+    MESH_CHUNK_BLOCKS = 16384
+
     def mesh(self, weight_threshold: float = 3.0) -> o3d.t.geometry.TriangleMesh:
         try:
+            if self.grid.hashmap().size() > self.MESH_CHUNK_BLOCKS:
+                return self._mesh_in_slabs(weight_threshold)
             return self.grid.extract_triangle_mesh(weight_threshold).cpu()
         except RuntimeError as e:
             raise MapError(f"mesh extraction failed ({e}); is the map empty?") from e
+
+    def _mesh_in_slabs(self, weight_threshold: float) -> o3d.t.geometry.TriangleMesh:
+        """Mesh slabs of whole block columns along x, each with a one-block halo so the cells at
+        its faces see their neighbours; a triangle belongs to the slab its centroid falls in."""
+        h = self.grid.hashmap()
+        idx = h.active_buf_indices().to(o3c.int64)
+        keys = h.key_tensor()[idx].cpu().numpy()
+        values = {n: self.grid.attribute(n)[idx] for n in self.ATTRS}
+        order = np.argsort(keys[:, 0], kind="stable")
+        xs = keys[order, 0]
+        block_m = self.voxel_size_m * self.block_resolution
+        positions, colours, normals, triangles = [], [], [], []
+        offset, start = 0, 0
+        while start < len(order):
+            end = min(start + self.MESH_CHUNK_BLOCKS, len(order))
+            while end < len(order) and xs[end] == xs[end - 1]:
+                end += 1
+            x0, x1 = int(xs[start]), int(xs[end - 1]) + 1
+            sel = np.nonzero((keys[:, 0] >= x0 - 1) & (keys[:, 0] < x1 + 1))[0]
+            sub = o3d.t.geometry.VoxelBlockGrid(
+                list(self.ATTRS), [o3c.float32, o3c.uint16, o3c.uint16], [[1], [1], [3]],
+                self.voxel_size_m, self.block_resolution, len(sel) + 16, self.device,
+            )
+            buf, _ = sub.hashmap().activate(o3c.Tensor(keys[sel].astype(np.int32), device=self.device))
+            picked = o3c.Tensor(sel.astype(np.int64), device=self.device)
+            for n, v in values.items():
+                sub.attribute(n)[buf.to(o3c.int64)] = v[picked]
+            m = sub.extract_triangle_mesh(weight_threshold).cpu()
+            P = m.vertex.positions.numpy()
+            T = m.triangle.indices.numpy()
+            if len(T):
+                c = P[T].mean(axis=1)[:, 0]
+                T = T[(c >= x0 * block_m) & (c < x1 * block_m)]
+                used, T = np.unique(T, return_inverse=True)
+                T = T.reshape(-1, 3)
+                positions.append(P[used])
+                if "colors" in m.vertex:
+                    colours.append(m.vertex.colors.numpy()[used])
+                if "normals" in m.vertex:
+                    normals.append(m.vertex.normals.numpy()[used])
+                triangles.append(T + offset)
+                offset += len(used)
+            start = end
+        out = o3d.t.geometry.TriangleMesh()
+        if positions:
+            # vertices on a slab face come out of both slabs at the same position: weld them
+            P, first, inverse = np.unique(np.concatenate(positions), axis=0, return_index=True, return_inverse=True)
+            out.vertex.positions = o3c.Tensor(P)
+            out.triangle.indices = o3c.Tensor(inverse.reshape(-1)[np.concatenate(triangles)].astype(np.int32))
+            if colours and len(colours) == len(positions):
+                out.vertex.colors = o3c.Tensor(np.concatenate(colours)[first])
+            if normals and len(normals) == len(positions):
+                out.vertex.normals = o3c.Tensor(np.concatenate(normals)[first])
+        return out
 
     def point_cloud(self, weight_threshold: float = 3.0) -> o3d.t.geometry.PointCloud:
         try:

@@ -73,3 +73,17 @@ def test_a_map_over_its_block_budget_stops_with_a_clear_error(threedmatch5):
     d, c = helper._images(f.depth, f.colour)
     with pytest.raises(MapError, match="budget"):
         m.integrate(d, c, f.intrinsics, src.groundtruth().poses[0], f.depth_scale)
+
+
+def test_a_large_map_is_meshed_in_slabs_to_the_same_surface(threedmatch5, monkeypatch):
+    tsdf, _ = _integrated_map(threedmatch5)
+    whole = tsdf.mesh(3.0)
+    n_blocks = tsdf.grid.hashmap().size()
+    monkeypatch.setattr(TsdfMap, "MESH_CHUNK_BLOCKS", max(8, n_blocks // 5))  # force several slabs
+    slabs = tsdf.mesh(3.0)
+    assert len(slabs.triangle.indices) == len(whole.triangle.indices)
+    assert len(slabs.vertex.positions) == len(whole.vertex.positions)  # halo copies dropped
+    a = np.sort(whole.vertex.positions.numpy(), axis=0)
+    b = np.sort(slabs.vertex.positions.numpy(), axis=0)
+    assert np.allclose(a, b, atol=1e-6)
+    assert "colors" in slabs.vertex
