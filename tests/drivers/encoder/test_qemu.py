@@ -66,7 +66,10 @@ def test_firmware_in_qemu_streams_clean_samples_and_answers_commands(qemu_elf: P
         qemu.terminate()
         qemu.wait(timeout=5)
     stats = source.parser.stats
-    assert stats.bad_lines == 0 and stats.seq_gaps == 0
+    # the board streams before we connect (wait=off), so the first bytes may be the tail of a
+    # line: one unframed fragment at connection is normal, anything else is not
+    assert stats.seq_gaps == 0
+    assert stats.bad_lines == 0 or (stats.bad_lines == 1 and dict(stats.errors) == {"no_start": 1}), stats
     # the simulated wheels: left +20 counts/ms, right -10 counts/ms; a sample every 10 ticks of 1 ms
     assert [t.seq for t in ticks] == list(range(ticks[0].seq, ticks[0].seq + len(ticks)))
     assert all((b.left - a.left, b.right - a.right) == (200, -100) for a, b in zip(ticks, ticks[1:]))
