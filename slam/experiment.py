@@ -19,6 +19,7 @@ import numpy.typing as npt
 
 from slam.evaluation import ate
 from slam.fusion import FusionConfig
+from slam.geometry import transform_or_identity
 from slam.measure import door_distance, length_error_pct
 from slam.motion import ConstantVelocityPrior, MotionPrior
 from slam.priors import FusedPrior, GravityAidedPrior, ThesisPrior, WheelPrior
@@ -69,7 +70,7 @@ def make_prior(
 ) -> MotionPrior:
     """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` is vision levelled
     by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone."""
-    T0 = np.eye(4) if T_world_camera0 is None else T_world_camera0
+    T0 = transform_or_identity(T_world_camera0)
     if mode == "visual":
         return ConstantVelocityPrior(T0)
     if rig is None:

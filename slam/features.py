@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from slam.geometry import se3_exp, se3_log
 from slam.types import CameraIntrinsics, InputError
 
 
@@ -214,20 +215,6 @@ def reprojection_information(
     dp = np.concatenate([-np.broadcast_to(np.eye(3), (n, 3, 3)), skew], axis=2)  # d(p)/d(t, w): [-I, [p]x]
     J = (Jp @ dp).reshape(-1, 6)
     return (J.T @ J) / sigma_px**2
-
-
-def se3_exp(xi: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """4x4 transform of a (tx, ty, tz, rx, ry, rz) twist (rotation by Rodrigues, translation taken as is)."""
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(xi[3:], dtype=np.float64).reshape(3, 1))[0]
-    T[:3, 3] = xi[:3]
-    return T
-
-
-def se3_log(T: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Inverse of :func:`se3_exp`."""
-    rvec = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))[0].ravel()
-    return np.concatenate([T[:3, 3], rvec])
 
 
 def fuse_poses(

@@ -37,7 +37,7 @@ update in Joseph form so that P stays symmetric positive definite).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -45,6 +45,7 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from scipy.stats import chi2
 
+from slam.geometry import make_T, orthonormalise, se3_log, skew, so3_exp, transform_or_identity
 from slam.types import InputError
 
 N = 23
@@ -60,57 +61,6 @@ IP, ITH, IV, IW, IS, IK, IBG, ICP, ICT = (
     slice(20, 23),
 )
 GRAVITY = 9.80665
-
-
-# -- small SO(3) helpers ---------------------------------------------------------------------
-def skew(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    x, y, z = np.asarray(a, dtype=np.float64)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def so3_exp(phi: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    phi = np.asarray(phi, dtype=np.float64)
-    th = float(np.linalg.norm(phi))
-    K = skew(phi)
-    if th < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
-
-
-def so3_log(R: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    c = max(-1.0, min(1.0, 0.5 * (np.trace(R) - 1.0)))
-    th = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-9:
-        return 0.5 * v
-    if math.pi - th < 1e-6:
-        # near pi: axis from the symmetric part
-        A = 0.5 * (R + np.eye(3))
-        axis = A[:, int(np.argmax(np.diag(A)))]
-        axis = axis / np.linalg.norm(axis)
-        return th * axis
-    return th / (2.0 * math.sin(th)) * v
-
-
-def pose_local(T: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """(tx, ty, tz, rx, ry, rz) of a small relative pose: translation and rotation vector."""
-    return np.concatenate([T[:3, 3], so3_log(T[:3, :3])])
-
-
-def make_T(R: npt.NDArray[np.float64], p: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = p
-    return T
-
-
-def _orthonormalise(R: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    U, _, Vt = np.linalg.svd(R)
-    Rn = U @ Vt
-    if np.linalg.det(Rn) < 0:
-        U[:, -1] *= -1
-        Rn = U @ Vt
-    return Rn
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -231,8 +181,8 @@ class FusionFilter:
         if not (track_width_m > 0):
             raise InputError(f"track width must be positive metres, got {track_width_m}")
         self.b = float(track_width_m)
-        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        self.T_base_imu = np.eye(4) if T_base_imu is None else np.asarray(T_base_imu, dtype=np.float64)
+        self.T_base_camera = transform_or_identity(T_base_camera)
+        self.T_base_imu = transform_or_identity(T_base_imu)
         c = self.cfg
         T0 = np.asarray(T_world_base0, dtype=np.float64)
         P = np.zeros((N, N))
@@ -311,7 +261,7 @@ class FusionFilter:
     def _inject(self, dx: npt.NDArray[np.float64]) -> None:
         x = self.x
         x.p = x.p + dx[IP]
-        x.R = _orthonormalise(so3_exp(dx[ITH]) @ x.R)
+        x.R = orthonormalise(so3_exp(dx[ITH]) @ x.R)
         x.v = x.v + dx[IV]
         x.w = x.w + dx[IW]
         x.s = x.s + dx[IS]
@@ -401,7 +351,7 @@ class FusionFilter:
         )
         t_b, phi = f0[:3], f0[3:]
         R0 = x.R
-        R1 = _orthonormalise(R0 @ so3_exp(phi))
+        R1 = orthonormalise(R0 @ so3_exp(phi))
         F = np.eye(N)
         F[IP, ITH] = -skew(R0 @ t_b)
         A = np.zeros((6, N))  # increment (t_b, phi) w.r.t. the error state
@@ -453,14 +403,14 @@ class FusionFilter:
         Q[IP, IV] = Q[IV, IP] = np.eye(3) * c.accel_random_walk_m_s2_sqrt_hz**2 * dt**2 / 2.0
         if gyro_rad is not None:
             phi = np.asarray(gyro_rad) - x.bg * dt
-            R1 = _orthonormalise(x.R @ so3_exp(phi))
+            R1 = orthonormalise(x.R @ so3_exp(phi))
             F[ITH, IBG] = -R1 * dt
             Q[ITH, ITH] = np.eye(3) * c.gyro_noise_rad_s_sqrt_hz**2 * dt
             Q[IBG, IBG] = np.eye(3) * c.gyro_bias_walk_rad_s_sqrt_s**2 * dt
             w_new = phi / dt
         else:
             phi = x.w * dt
-            R1 = _orthonormalise(x.R @ so3_exp(phi))
+            R1 = orthonormalise(x.R @ so3_exp(phi))
             F[ITH, IW] = R1 * dt
             Q[IW, IW] = np.eye(3) * c.angular_accel_rad_s2_sqrt_hz**2 * dt
             Q[ITH, ITH] = np.eye(3) * c.angular_accel_rad_s2_sqrt_hz**2 * dt**3 / 3.0
@@ -514,7 +464,7 @@ class FusionFilter:
         T_cam_hat = self.T_world_camera
         T_clone_cam = make_T(x.Rc, x.pc) @ Tbc
         T_meas = T_clone_cam @ np.asarray(delta_meas, dtype=np.float64)
-        r0 = pose_local(np.linalg.inv(T_cam_hat) @ T_meas)
+        r0 = se3_log(np.linalg.inv(T_cam_hat) @ T_meas)
         H = np.zeros((6, N))
         H[:, 0:6] = self._pose_jacobian(Tbc)
         # d r / d clone: the measured pose moves with the clone
@@ -573,7 +523,7 @@ class FusionFilter:
     ) -> UpdateReport:
         """Absolute pose of a frame fixed on the base (camera, imu, base_link) in the world."""
         T_hat = self.T_world_base @ T_base_child
-        r0 = pose_local(np.linalg.inv(T_hat) @ np.asarray(T_world_child, dtype=np.float64))
+        r0 = se3_log(np.linalg.inv(T_hat) @ np.asarray(T_world_child, dtype=np.float64))
         H = np.zeros((6, N))
         H[:, 0:6] = self._pose_jacobian(T_base_child)
         C = np.asarray(covariance, dtype=np.float64)

@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from slam.geometry import transform_or_identity
 from slam.types import ImuSample, PoseStamped, TrackingResult, WheelTicks
 
 
@@ -40,7 +41,7 @@ class ConstantVelocityPrior:
     name = "visual"
 
     def __init__(self, T_world_camera0: npt.NDArray[np.float64] | None = None, damping: float = 1.0) -> None:
-        self._T = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self._T = transform_or_identity(T_world_camera0)
         self._prev: tuple[int, npt.NDArray[np.float64]] | None = None
         self._last: tuple[int, npt.NDArray[np.float64]] | None = None
         self.damping = damping

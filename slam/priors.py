@@ -28,9 +28,10 @@ import numpy.typing as npt
 from filterpy.kalman import KalmanFilter
 
 from slam.fusion import GRAVITY as GRAVITY_M_S2
-from slam.fusion import FilterState, FusionConfig, FusionFilter, make_T, so3_exp
+from slam.fusion import FilterState, FusionConfig, FusionFilter
+from slam.geometry import make_T, so3_exp, transform_or_identity
 from slam.motion import ConstantVelocityPrior
-from slam.sync import SensorSync
+from slam.sync import ImuBuffer, SensorSync
 from slam.types import ImuSample, InputError, PoseStamped, TrackingResult, WheelTicks
 from slam.wheel_odometry import WheelCalibration, planar_step
 
@@ -95,9 +96,9 @@ class FusedPrior:
         visual_at_keyframes_only: bool = False,
     ) -> None:
         self.calibration = calibration or WheelCalibration()
-        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        self.T_base_imu = np.eye(4) if T_base_imu is None else np.asarray(T_base_imu, dtype=np.float64)
-        self.T_world_camera0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.T_base_camera = transform_or_identity(T_base_camera)
+        self.T_base_imu = transform_or_identity(T_base_imu)
+        self.T_world_camera0 = transform_or_identity(T_world_camera0)
         self.config = config or FusionConfig(wheel_noise_per_sqrt_m=self.calibration.noise_per_sqrt_m)
         # named frames external poses may be given in: T_world_frame
         self.frames = {"world": np.eye(4), "map": np.eye(4)}
@@ -340,8 +341,8 @@ class WheelPrior:
         T_world_camera0: npt.NDArray[np.float64] | None = None,
     ) -> None:
         self.calibration = calibration or WheelCalibration()
-        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        T0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.T_base_camera = transform_or_identity(T_base_camera)
+        T0 = transform_or_identity(T_world_camera0)
         self.T_world_odom = T0 @ np.linalg.inv(self.T_base_camera)
         self.sync = SensorSync()
         self.x = self.y = self.phi = 0.0
@@ -430,8 +431,8 @@ class ThesisPrior:
         if force_every < 1:
             raise InputError(f"force_every must be a positive number of frames, got {force_every}")
         self.calibration = calibration or WheelCalibration()
-        self.T_base_camera = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        T0 = np.eye(4) if T_world_camera0 is None else np.asarray(T_world_camera0, dtype=np.float64)
+        self.T_base_camera = transform_or_identity(T_base_camera)
+        T0 = transform_or_identity(T_world_camera0)
         self.force_every = force_every
         self.wheels = WheelPrior(self.calibration, self.T_base_camera, T0)
         self.visual = ConstantVelocityPrior(T0)
@@ -567,7 +568,7 @@ class GravityAidedPrior:
         self.visual_floor_rad = visual_floor_rad
         self.accel_noise_m_s2, self.accel_motion_m_s2, self.norm_gate_m_s2 = accel_noise_m_s2, accel_motion_m_s2, norm_gate_m_s2
         self.init_window_ns = int(init_window_s * 1e9)
-        self._accel: deque[tuple[int, npt.NDArray[np.float64]]] = deque(maxlen=20000)
+        self._imu = ImuBuffer()
         self._g_world: npt.NDArray[np.float64] | None = None
         self._t_prev: int | None = None
         self.counters = _PriorCounters()
@@ -583,17 +584,10 @@ class GravityAidedPrior:
 
     def add_imu(self, sample: ImuSample) -> None:
         if sample.accel is not None:
-            self._accel.append((sample.stamp_ns, np.asarray(sample.accel, dtype=np.float64)))
+            self._imu.add(sample)
 
     def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
         return self.visual.predict(stamp_ns)
-
-    def _mean_accel(self, t0: int, t1: int) -> tuple[npt.NDArray[np.float64], float] | None:
-        a = [v for t, v in self._accel if t0 < t <= t1]
-        if not a:
-            return None
-        A = np.array(a)
-        return A.mean(axis=0), float(np.linalg.norm(A.std(axis=0)))
 
     def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
         self.counters.frames += 1
@@ -604,7 +598,7 @@ class GravityAidedPrior:
         t1 = result.stamp_ns
         t0 = self._t_prev if self._t_prev is not None else t1 - self.init_window_ns
         self._t_prev = t1
-        m = self._mean_accel(t0, t1)
+        m = self._imu.mean_accel(t0, t1)
         if m is None:
             self.skipped_intervals += 1
         elif self._g_world is None:

@@ -5,7 +5,8 @@ import pytest
 from drivers.tum import TumFolderSource
 from slam.camera import CameraModel
 from slam.config import CameraConfig, EngineConfig, TrackingConfig
-from slam.features import FeatureOdometry, fuse_poses, reprojection_information, se3_exp, se3_log
+from slam.features import FeatureOdometry, fuse_poses, reprojection_information
+from slam.geometry import se3_exp, se3_log
 from slam.pipeline import MappingPipeline
 from slam.tracking import FrameToModelTracker
 from slam.types import CameraIntrinsics, InputError

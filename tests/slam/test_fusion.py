@@ -7,9 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from slam.fusion import FusionFilter, make_T, so3_exp
+from slam.fusion import FusionFilter
+from slam.geometry import make_T, so3_exp
 from slam.priors import FusedPrior, ThesisPrior, WheelPrior
-from slam.types import ImuSample, PoseStamped, TrackingResult, WheelTicks
+from slam.types import PoseStamped, TrackingResult, WheelTicks
 from slam.wheel_odometry import WheelCalibration
 
 T_BC = make_T(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [0.15, 0.0, 0.4])

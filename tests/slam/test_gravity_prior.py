@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.fusion import GRAVITY, so3_exp
+from slam.fusion import GRAVITY
+from slam.geometry import so3_exp
 from slam.priors import GravityAidedPrior
 from slam.types import ImuSample, InputError, TrackingResult
 

@@ -5,7 +5,7 @@ from drivers.sim.camera import CAMERAS, base_camera_transform, camera_model
 from drivers.sim.config import DepthNoiseConfig, RobotConfig
 from drivers.sim.noise import apply_depth_noise
 from drivers.sim.renderer import Renderer
-from drivers.sim.worlds import CORRIDOR_DOOR_DISTANCE_M, corridor, make_world
+from drivers.sim.worlds import CORRIDOR_DOOR_DISTANCE_M, corridor
 
 
 
