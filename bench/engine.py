@@ -89,7 +89,7 @@ def main() -> None:
             "peak_rss_mb": round(max(r["peak_rss_mb"]), 0),
             "fps_ratio": round(fps / a_fps, 2),
             "ate_ratio": round(ate_m / a_ate, 2),
-            "lost_frames": r["lost"][-1],
+            "lost_frames": None if r["lost"][0] is None else max(r["lost"]),  # the worst run
         })
     meta = {
         "data": data.name, "device": a.device, "repeat": a.repeat, "cpu_count": os.cpu_count(),
