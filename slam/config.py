@@ -83,6 +83,11 @@ class MappingConfig(_Section):
         200000, ge=100, description="memory budget in voxel blocks (16^3 voxels, ~49 KB each); beyond it mapping stops with an error"
     )
     trunc_voxels: float = Field(5.0, gt=0, description="truncation distance in voxels")
+    free_space_blocks: bool = Field(
+        True,
+        description="also integrate the block of free space in front of each surface, so that ray casting "
+        "never places a surface by interpolating across a jump over unallocated space (centimetres of bias)",
+    )
     depth_max_m: float = Field(3.0, gt=0)
     integrate_every: int = Field(1, ge=1)
     raycast_depth_min_m: float = Field(0.1, gt=0)

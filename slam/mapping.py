@@ -28,6 +28,12 @@ def extrinsic_tensor(T_world_camera: npt.NDArray[np.float64]) -> o3c.Tensor:
     return o3c.Tensor(np.linalg.inv(T_world_camera), dtype=o3c.float64)
 
 
+def _pack(keys: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """One int64 per (N, 3) block coordinate (each within +-2^20 blocks), for set operations."""
+    k = keys + (1 << 20)
+    return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+
+
 def range_down_factor(width_px: int) -> int:
     """Down-sampling of Open3D's ray-cast range map: its default 8 for VGA-sized images, less for small ones.
 
@@ -65,6 +71,7 @@ class TsdfMap:
         device: str = "CPU:0",
         grid: o3d.t.geometry.VoxelBlockGrid | None = None,
         max_blocks: int = 200000,
+        free_space_blocks: bool = True,
     ) -> None:
         self.device = o3c.Device(device)
         self.voxel_size_m = voxel_size_m
@@ -83,6 +90,7 @@ class TsdfMap:
             self.device,
         )
         self.max_blocks = max_blocks
+        self.free_space_blocks = free_space_blocks
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
 
@@ -98,6 +106,7 @@ class TsdfMap:
             cfg.raycast_weight_threshold,
             device,
             max_blocks=cfg.max_blocks,
+            free_space_blocks=cfg.free_space_blocks,
         )
 
     @property
@@ -116,14 +125,23 @@ class TsdfMap:
         K = intrinsic_tensor(intrinsics)
         E = extrinsic_tensor(T_world_camera)
         blocks = self.grid.compute_unique_block_coordinates(depth, K, E, depth_scale, self.depth_max_m, self.trunc_voxels)
+        frustum = blocks
+        if self.free_space_blocks:
+            blocks, frustum = self._with_free_space(blocks, depth, K, T_world_camera, depth_scale)
+        # Open3D's integration reads pixel int(u) for a voxel projecting to u, so pixel i (the ray
+        # through u = i) serves voxels from u = i to i + 1: every surface at an angle to the view
+        # lands half a pixel off (5 mm at 2 m on a Kinect v2 at half resolution), while ray casting
+        # and odometry put pixel i at u = i. Moving the principal point by half a pixel makes the
+        # read the nearest pixel.
+        K_nearest = o3c.Tensor(intrinsics.matrix + np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]]), dtype=o3c.float64)
         try:
-            self.grid.integrate(blocks, depth, colour, K, E, depth_scale, self.depth_max_m, self.trunc_voxels)
+            self.grid.integrate(blocks, depth, colour, K_nearest, E, depth_scale, self.depth_max_m, self.trunc_voxels)
         except RuntimeError as e:
             raise MapError(
                 f"TSDF integration failed ({e}); if the voxel-block budget ran out, raise mapping.block_count "
                 "or coarsen mapping.voxel_size_m"
             ) from e
-        self._frustum_blocks = blocks
+        self._frustum_blocks = frustum
         self.frames_integrated += 1
         n = self.grid.hashmap().size()
         if n > self.max_blocks:
@@ -133,13 +151,60 @@ class TsdfMap:
                 "frames) or the scene is larger than the budget; raise mapping.max_blocks or coarsen mapping.voxel_size_m"
             )
 
+    # Pixels whose rays allocate the free-space layer: every FREE_SPACE_STRIDE-th in each direction
+    # (neighbouring rays fall in the same 16^3 blocks, so the layer stays contiguous).
+    FREE_SPACE_STRIDE = 4
+
+    def _with_free_space(
+        self, blocks: o3c.Tensor, depth: o3d.t.geometry.Image, K: o3c.Tensor, T_world_camera: npt.NDArray[np.float64],
+        depth_scale: float,
+    ) -> tuple[o3c.Tensor, o3c.Tensor]:
+        """(blocks to integrate, frustum blocks): the frame's surface blocks plus a layer of observed
+        free space one block deep in front of them; free-space blocks already in the map are not
+        integrated again (their voxels hold +1 from the frame that allocated them, which is all a
+        ray needs to cross them at sphere-tracing steps).
+
+        Open3D's ray caster crosses unallocated space a whole block at a time and, when such a jump
+        lands behind a surface, places the surface by interpolating across the jump: up to half a
+        block in front of where the TSDF has it (measured: 5-6 cm with 2 cm voxels, on the
+        end wall of a corridor, with the map integrated at the true poses). With the block before
+        the truncation band allocated (and integrated, as free space), a ray always enters the band
+        from observed free space at sphere-tracing steps, which cannot overshoot the surface.
+        """
+        pcd = o3d.t.geometry.PointCloud.create_from_depth_image(
+            depth, K, o3c.Tensor(np.eye(4), dtype=o3c.float64), depth_scale, self.depth_max_m, self.FREE_SPACE_STRIDE
+        )
+        pts = pcd.point.positions.cpu().numpy().astype(np.float64)
+        if len(pts) == 0:
+            return blocks, blocks
+        block_m = self.voxel_size_m * self.block_resolution
+        band_m = self.voxel_size_m * self.trunc_voxels
+        z = pts[:, 2:3]
+        pulled = [pts * np.clip((z - band_m - k * block_m) / z, 0.0, None) for k in (0.5, 1.0)]
+        p = np.concatenate(pulled)
+        p = p[p[:, 2] > self.raycast_depth_min_m]
+        p = p @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+        have = blocks.cpu().numpy().reshape(-1, 3).astype(np.int64)
+        extra = np.floor(p / block_m).astype(np.int64)
+        extra = extra[np.unique(_pack(extra), return_index=True)[1]]
+        extra = extra[~np.isin(_pack(extra), _pack(have))]
+        if len(extra) == 0:
+            return blocks, blocks
+        extra_t = o3c.Tensor(extra.astype(np.int32), dtype=blocks.dtype, device=blocks.device)
+        _, found = self.grid.hashmap().find(extra_t)
+        new = extra[~found.cpu().numpy().astype(bool)]
+        integrate = np.concatenate([have, new]).astype(np.int32)
+        frustum = np.concatenate([have, extra]).astype(np.int32)
+        return (o3c.Tensor(integrate, dtype=blocks.dtype, device=blocks.device),
+                o3c.Tensor(frustum, dtype=blocks.dtype, device=blocks.device))
+
     def raycast(
         self, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], depth_scale: float, colour: bool = True
     ) -> RaycastImages:
         """Render the model's depth (and colour) as seen from a pose, within the last frustum's blocks."""
         if self._frustum_blocks is None:
             raise MapError("the map is empty: integrate a frame before ray casting")
-        attrs = ["depth", "color"] if colour else ["depth"]
+        attrs = ["depth", "index", "mask", "interp_ratio"] + (["color"] if colour else [])
         weight = self.raycast_weight_threshold
         if weight < 0:
             weight = float(min(self.frames_integrated, 3))
@@ -157,9 +222,126 @@ class TsdfMap:
             self.trunc_voxels,
             range_down_factor(intrinsics.width),
         )
-        depth = o3d.t.geometry.Image(out["depth"])
-        col = o3d.t.geometry.Image(out["color"]) if colour else o3d.t.geometry.Image(out["depth"])
+        depth = o3d.t.geometry.Image(self._refined_depth(out, depth_scale, intrinsics, T_world_camera))
+        col = o3d.t.geometry.Image(out["color"]) if colour else depth
         return RaycastImages(depth, col, intrinsics)
+
+    def _refined_depth(
+        self, out: dict, depth_scale: float, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64]
+    ) -> o3c.Tensor:
+        """The ray caster's depth moved onto the zero crossing of the trilinearly interpolated TSDF.
+
+        Open3D marches on the voxel at floor(x / voxel) in each axis, while a voxel's value
+        belongs to its corner, and places the surface by interpolating between two such reads: a
+        bias of up to one voxel along the ray (half a voxel on average; 1 cm with 2 cm voxels,
+        measured against a map integrated at the true poses) and stripes on surfaces seen at
+        grazing angles, which tilt the tracked pose by tenths of a degree. One Newton step along
+        the ray on the trilinear TSDF of the hit's eight voxels, t - tsdf / (d tsdf / d t), lands on
+        the interpolated surface. The slope along the ray is taken from the TSDF's gradient, not
+        assumed to be one truncation per metre of depth: the TSDF is a projective distance of the
+        cameras that integrated it, which saw floors and walls at other angles.
+        """
+        if self.device.get_type() == o3c.Device.DeviceType.CPU:
+            return self._refined_depth_numpy(out, depth_scale, intrinsics, T_world_camera)
+        return self._refined_depth_tensor(out, depth_scale, intrinsics, T_world_camera)
+
+    def _refined_depth_tensor(
+        self, out: dict, depth_scale: float, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64]
+    ) -> o3c.Tensor:
+        """``_refined_depth`` in Open3D tensor operations, on the map's device (CUDA)."""
+        # (Open3D 0.20 converts a boolean tensor's true to 255, so masks are applied by indexing)
+        mask = out["mask"]
+        idx = out["index"].clone()
+        idx[mask.logical_not()] = 0  # unused neighbours may hold any index
+        r = out["interp_ratio"].clone()
+        r[mask.logical_not()] = 0.0
+        tsdf = self.grid.attribute("tsdf").reshape((-1,))
+        vals = tsdf[idx.reshape((-1,))].reshape(idx.shape)
+        h, w = out["depth"].shape[0], out["depth"].shape[1]
+        # trilinear weights of the hit inside its cell: ratio_k = rx * ry * rz, bit 0/1/2 of k = +x/+y/+z
+        fx = r[:, :, 1] + r[:, :, 3] + r[:, :, 5] + r[:, :, 7]
+        fy = r[:, :, 2] + r[:, :, 3] + r[:, :, 6] + r[:, :, 7]
+        fz = r[:, :, 4] + r[:, :, 5] + r[:, :, 6] + r[:, :, 7]
+        phi = o3c.Tensor.zeros((h, w), o3c.float32, r.device)
+        grad = [o3c.Tensor.zeros((h, w), o3c.float32, r.device) for _ in range(3)]
+        for k in range(8):
+            bx, by, bz = k & 1, (k >> 1) & 1, (k >> 2) & 1
+            wx = fx if bx else 1.0 - fx
+            wy = fy if by else 1.0 - fy
+            wz = fz if bz else 1.0 - fz
+            v = vals[:, :, k]
+            phi += v * r[:, :, k]
+            grad[0] += v * (wy * wz) * (1.0 if bx else -1.0)
+            grad[1] += v * (wx * wz) * (1.0 if by else -1.0)
+            grad[2] += v * (wx * wy) * (1.0 if bz else -1.0)
+        d = self._ray_directions(intrinsics, T_world_camera, r.device)  # world, per metre of depth
+        slope = (grad[0] * d[:, :, 0] + grad[1] * d[:, :, 1] + grad[2] * d[:, :, 2]) / float(self.voxel_size_m)
+        depth = out["depth"].reshape((h, w)).clone()
+        observed = o3c.Tensor.zeros(r.shape, o3c.float32, r.device)
+        observed[mask] = 1.0
+        all8 = observed.sum([2]) > 7.5  # every neighbour observed
+        ok = (depth > 0).logical_and(all8).logical_and(slope < -1e-3)
+        step = phi[ok] / slope[ok]  # metres of depth (minus the Newton step's -tsdf / slope)
+        limit = float(2.0 * self.voxel_size_m)
+        step = step.clip(-limit, limit)
+        depth[ok] = depth[ok] - step * float(depth_scale)
+        return depth.reshape(out["depth"].shape).contiguous()
+
+    _CORNER_BITS = np.array([[k & 1, (k >> 1) & 1, (k >> 2) & 1] for k in range(8)], dtype=np.float32)  # (8, 3): x, y, z
+
+    def _refined_depth_numpy(
+        self, out: dict, depth_scale: float, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64]
+    ) -> o3c.Tensor:
+        """``_refined_depth`` on the CPU, in NumPy on the hit pixels only (the same arithmetic)."""
+        depth = out["depth"].numpy().copy()
+        d = depth[..., 0]
+        mask = out["mask"].numpy()
+        hit = (d > 0) & mask.all(axis=-1)
+        if not hit.any():
+            return o3c.Tensor(depth)
+        r = out["interp_ratio"].numpy()[hit]  # (n, 8)
+        vals = self.grid.attribute("tsdf").numpy().reshape(-1)[out["index"].numpy()[hit]]
+        f = r @ self._CORNER_BITS  # (n, 3): the hit's position inside its cell, per axis
+        fx, fy, fz = f[:, 0:1], f[:, 1:2], f[:, 2:3]
+        V = vals.reshape(-1, 2, 2, 2)  # [z, y, x], k = x + 2 y + 4 z
+        dX = V[..., 1] - V[..., 0]  # (n, z, y)
+        Ax = V[..., 0] + fx[:, :, None] * dX  # interpolated along x
+        Ay = Ax[:, :, 0] + fy * (Ax[:, :, 1] - Ax[:, :, 0])  # ... and y: (n, z)
+        phi = Ay[:, 0] + fz[:, 0] * (Ay[:, 1] - Ay[:, 0])
+        By = Ax[:, 0, :] + fz * (Ax[:, 1, :] - Ax[:, 0, :])  # along x and z: (n, y)
+        dXy = dX[:, :, 0] + fy * (dX[:, :, 1] - dX[:, :, 0])  # (n, z)
+        grad = np.stack([dXy[:, 0] + fz[:, 0] * (dXy[:, 1] - dXy[:, 0]), By[:, 1] - By[:, 0], Ay[:, 1] - Ay[:, 0]], axis=1)
+        dw = self._camera_rays(intrinsics)[hit] @ np.asarray(T_world_camera, dtype=np.float32)[:3, :3].T
+        slope = (grad * dw).sum(axis=1) / self.voxel_size_m
+        ok = slope < -1e-3
+        limit = 2.0 * self.voxel_size_m
+        step = np.clip(phi[ok] / slope[ok], -limit, limit)
+        dh = d[hit]
+        dh[ok] -= (step * depth_scale).astype(np.float32)
+        d[hit] = dh
+        return o3c.Tensor(depth)
+
+    def _camera_rays(self, intrinsics: CameraIntrinsics) -> npt.NDArray[np.float32]:
+        """(H, W, 3) each pixel's ray in the camera frame, per metre of depth (cached per intrinsics)."""
+        key = (intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
+        if getattr(self, "_camera_rays_key", None) != key:
+            u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
+            self._camera_rays_grid = np.stack(
+                [(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones(u.shape)], -1
+            ).astype(np.float32)
+            self._camera_rays_key = key
+        return self._camera_rays_grid
+
+    def _ray_directions(self, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], device: o3c.Device) -> o3c.Tensor:
+        """(H, W, 3) world direction of each pixel's ray, scaled to one metre of camera depth."""
+        key = (intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, str(device))
+        if getattr(self, "_rays_key", None) != key:
+            u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
+            dc = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones_like(u, dtype=np.float64)], -1)
+            self._rays_cam = o3c.Tensor(dc.reshape(-1, 3).astype(np.float32), device=device)
+            self._rays_key = key
+        R = o3c.Tensor(np.asarray(T_world_camera, dtype=np.float32)[:3, :3].T.copy(), device=device)
+        return (self._rays_cam @ R).reshape((intrinsics.height, intrinsics.width, 3))
 
     # Open3D 0.20's marching cubes crashes the process (SIGSEGV, not an exception) on grids of
     # some tens of thousands of blocks (seen at 43k and 54k, 6 GB resident of 24); larger maps

@@ -94,6 +94,7 @@ class FusedPrior:
         keyframe_angle_deg: float = 15.0,
         keyframe_frames: int = 30,
         visual_at_keyframes_only: bool = False,
+        visual_increments: bool = False,
     ) -> None:
         self.calibration = calibration or WheelCalibration()
         self.T_base_camera = transform_or_identity(T_base_camera)
@@ -111,6 +112,15 @@ class FusedPrior:
         # view is); used every frame they would count it dozens of times. With wheels, use one
         # measurement per keyframe interval, the one that opens the next keyframe.
         self.visual_at_keyframes_only = visual_at_keyframes_only
+        # visual_increments: measure the motion between the tracked poses of the reference frame
+        # and of this one instead of the tracked pose against the pose the reference was
+        # integrated with. Both tracked poses are aligned to the same stretch of map, so an error of
+        # that map against the world cancels and the increment measures the rig's motion; the
+        # estimate is then no longer pulled towards the map, which on the simulated corridor
+        # (seed 7) made it worse (ATE 0.040 m against 0.033 m), so it is off by default. Without
+        # a tracked pose at the reference (lost or rejected there) the integrated pose is used.
+        self.visual_increments = visual_increments
+        self._T_reference_tracked: npt.NDArray[np.float64] | None = None
         self.sync = SensorSync()
         self.filter: FusionFilter | None = None
         self._frames_since_reference = 0
@@ -283,7 +293,8 @@ class FusedPrior:
         elif self.use_vision and result.ok and self.visual_at_keyframes_only and not self._is_keyframe(f.T_world_camera):
             pass  # between keyframes the wheels carry the pose; see ``visual_at_keyframes_only``
         elif self.use_vision and result.ok and self._T_reference is not None:
-            delta = np.linalg.inv(self._T_reference) @ np.asarray(result.T_world_camera, dtype=np.float64)
+            T_from = self._T_reference_tracked if self._T_reference_tracked is not None else self._T_reference
+            delta = np.linalg.inv(T_from) @ np.asarray(result.T_world_camera, dtype=np.float64)
             rep = f.update_relative_camera(delta, result.information, result.degenerate_directions)
             if rep.accepted:
                 rec.delta, rec.information, rec.degenerate = delta, np.array(result.information), result.degenerate_directions
@@ -301,6 +312,10 @@ class FusedPrior:
         if rec.new_reference:
             f.set_reference()
             self._T_reference = T.copy()
+            tracked = result.status == "first" or rec.delta is not None
+            self._T_reference_tracked = (
+                np.array(result.T_world_camera, dtype=np.float64) if self.visual_increments and tracked else None
+            )
             self._frames_since_reference = 0
         self._frames_since_reference += 1
         rec.state_after = f.checkpoint()

@@ -41,7 +41,7 @@ def test_missing_source_is_a_clear_error(tmp_path):
 def test_a_run_that_fails_midway_keeps_what_it_mapped(fr1_desk9, tmp_path):
     out = tmp_path / "o"
     cfg = tmp_path / "c.yaml"
-    cfg.write_text("mapping:\n  max_blocks: 250\n  block_count: 100\n")  # the desk outgrows it after a few frames
+    cfg.write_text("mapping:\n  max_blocks: 320\n  block_count: 100\n")  # the desk outgrows it after a few frames
     r = CliRunner().invoke(app, ["map", str(fr1_desk9), "--out", str(out), "--config", str(cfg)])
     assert r.exit_code == 2
     assert "budget" in " ".join(r.output.split())

@@ -347,3 +347,22 @@ def test_an_outlier_in_one_direction_is_not_diluted_by_the_others():
     assert not rep.accepted and "per-direction" in rep.reason
     # rejected while the six-direction test alone would still have let it through
     assert chi2.ppf(0.9999, 1) < rep.mahalanobis2 < chi2.ppf(0.9999, 6)
+
+
+def test_visual_increments_cancel_an_offset_of_the_map():
+    """A map misplaced against the world (built with drifted poses) moves every tracked pose the
+    same way: measured as increments between tracked poses, the offset cancels; measured against
+    the integrated reference pose, it pulls the estimate onto the map."""
+    t, X, _, ticks = _drive(6.0)
+    offset = make_T(np.eye(3), [0.0, 0.015, 0.0])  # the map: 1.5 cm off sideways
+
+    def visual(i, T_gt, guess, stamp):
+        return TrackingResult(stamp, offset @ T_gt if i else T_gt, guess, 0.9, 0.01, INFO, "ok" if i else "first")
+
+    errors = {}
+    for increments in (False, True):
+        prior = FusedPrior(WheelCalibration(), T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False,
+                           visual_increments=increments)
+        T_est, T_gt = _run_prior(prior, t, X, ticks, visual)[-1]
+        errors[increments] = float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
+    assert errors[True] < 0.001 < 0.006 < errors[False]
