@@ -561,6 +561,10 @@ class GravityAidedPrior:
     is far from g (the camera is accelerating) are not used. The rotation is about the camera
     centre, so positions are unchanged; vision keeps yaw. The gravity direction in the world is
     taken from the samples before the first frame (or the first interval).
+
+    ``visual_floor_rad`` (0.0005 rad, 0.03 deg) is what tracking's tilt errors measured against
+    a map integrated at the true poses (0.01-0.06 deg). With 0.002 rad the levelling cost TUM
+    fr1_rpy 0.5 mm of ATE (0.0212 against visual 0.0207 m); with 0.0005 it matches vision.
     """
 
     name = "fused"
@@ -569,7 +573,7 @@ class GravityAidedPrior:
         self,
         R_camera_imu: npt.NDArray[np.float64],
         T_world_camera0: npt.NDArray[np.float64] | None = None,
-        visual_floor_rad: float = 0.002,
+        visual_floor_rad: float = 0.0005,
         accel_noise_m_s2: float = 0.05,
         accel_motion_m_s2: float = 0.5,
         norm_gate_m_s2: float = 1.0,
