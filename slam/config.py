@@ -88,6 +88,14 @@ class MappingConfig(_Section):
         description="also integrate the block of free space in front of each surface, so that ray casting "
         "never places a surface by interpolating across a jump over unallocated space (centimetres of bias)",
     )
+    refine_raycast: bool = Field(
+        True,
+        description="move each ray-cast hit onto the zero of the trilinear TSDF (Open3D stops between two "
+        "nearest-lower-voxel reads: up to a voxel off along the ray)",
+    )
+    nearest_pixel: bool = Field(
+        True, description="integrate each voxel with its nearest pixel (Open3D reads int(u): half a pixel off)"
+    )
     depth_max_m: float = Field(3.0, gt=0)
     integrate_every: int = Field(1, ge=1)
     raycast_depth_min_m: float = Field(0.1, gt=0)

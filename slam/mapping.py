@@ -72,6 +72,8 @@ class TsdfMap:
         grid: o3d.t.geometry.VoxelBlockGrid | None = None,
         max_blocks: int = 200000,
         free_space_blocks: bool = True,
+        refine_raycast: bool = True,
+        nearest_pixel: bool = True,
     ) -> None:
         self.device = o3c.Device(device)
         self.voxel_size_m = voxel_size_m
@@ -91,6 +93,8 @@ class TsdfMap:
         )
         self.max_blocks = max_blocks
         self.free_space_blocks = free_space_blocks
+        self.refine_raycast = refine_raycast
+        self.nearest_pixel = nearest_pixel
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
 
@@ -107,6 +111,8 @@ class TsdfMap:
             device,
             max_blocks=cfg.max_blocks,
             free_space_blocks=cfg.free_space_blocks,
+            refine_raycast=cfg.refine_raycast,
+            nearest_pixel=cfg.nearest_pixel,
         )
 
     @property
@@ -133,9 +139,10 @@ class TsdfMap:
         # lands half a pixel off (5 mm at 2 m on a Kinect v2 at half resolution), while ray casting
         # and odometry put pixel i at u = i. Moving the principal point by half a pixel makes the
         # read the nearest pixel.
-        K_nearest = o3c.Tensor(intrinsics.matrix + np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]]), dtype=o3c.float64)
+        half = 0.5 if self.nearest_pixel else 0.0
+        K_read = o3c.Tensor(intrinsics.matrix + np.array([[0, 0, half], [0, 0, half], [0, 0, 0]]), dtype=o3c.float64)
         try:
-            self.grid.integrate(blocks, depth, colour, K_nearest, E, depth_scale, self.depth_max_m, self.trunc_voxels)
+            self.grid.integrate(blocks, depth, colour, K_read, E, depth_scale, self.depth_max_m, self.trunc_voxels)
         except RuntimeError as e:
             raise MapError(
                 f"TSDF integration failed ({e}); if the voxel-block budget ran out, raise mapping.block_count "
@@ -204,7 +211,7 @@ class TsdfMap:
         """Render the model's depth (and colour) as seen from a pose, within the last frustum's blocks."""
         if self._frustum_blocks is None:
             raise MapError("the map is empty: integrate a frame before ray casting")
-        attrs = ["depth", "index", "mask", "interp_ratio"] + (["color"] if colour else [])
+        attrs = (["depth", "index", "mask", "interp_ratio"] if self.refine_raycast else ["depth"]) + (["color"] if colour else [])
         weight = self.raycast_weight_threshold
         if weight < 0:
             weight = float(min(self.frames_integrated, 3))
@@ -222,7 +229,8 @@ class TsdfMap:
             self.trunc_voxels,
             range_down_factor(intrinsics.width),
         )
-        depth = o3d.t.geometry.Image(self._refined_depth(out, depth_scale, intrinsics, T_world_camera))
+        d = self._refined_depth(out, depth_scale, intrinsics, T_world_camera) if self.refine_raycast else out["depth"]
+        depth = o3d.t.geometry.Image(d)
         col = o3d.t.geometry.Image(out["color"]) if colour else depth
         return RaycastImages(depth, col, intrinsics)
 
