@@ -97,22 +97,22 @@ class FusionConfig:
     visual_inflation: float = 4.0  # covariance = inflation * inverse(information) + floor
     # Floor of the visual relative pose's error, per axis of the camera frame. The information
     # matrix treats every pixel's residual as independent, which makes a dense alignment look
-    # sub-millimetre certain; the tracker's real errors against its own TSDF model (voxel-sized
-    # surface bias, smoothing at edges) are millimetres and tenths of a degree. Measured on the
-    # simulated corridor with the map built at the true poses (2 cm voxels, half-resolution
-    # Kinect v2): 2-10 mm and 0.05-0.1 deg in the constrained directions, 2-13x the
-    # information's prediction.
+    # sub-millimetre certain; the tracker's real errors against its own TSDF model are
+    # millimetres and hundredths to tenths of a degree (``bench/tracking_on_true_map.py``: 1-5 mm
+    # and 0.01-0.08 deg RMS on the simulated corridor with the map built at the true poses). The
+    # floors and the weak-direction settings below were chosen before the ray-cast corrections
+    # of ``slam.mapping``, when those errors were several times larger; tightening them since
+    # made the corridor's fused run worse (the estimate follows its own map more closely).
     visual_floor_m: float = 0.005
     visual_floor_rad: float = 0.002
     visual_min_information: float = 100.0  # keep eigen-directions with at least this information (1/m^2, 1/rad^2)
-    # Keep only directions with at least this share of the strongest direction's information: in
-    # the corridor, weaker ones (along the axis, <2 %) erred by 2-6 cm per frame, not by their 5 mm.
+    # Keep only directions with at least this share of the strongest direction's information:
+    # in the corridor the weaker ones are the axis, which the walls do not pin down.
     visual_min_normalised: float = 0.02
     # Below this share of the strongest direction's information, a kept direction's model-error
     # floor (its std) grows as share_ref / share: the fewer surfaces constrain a direction, the
     # more a small error in the model (a partly observed end wall at the range limit, a door
-    # recess) moves its optimum. In the corridor, along-axis estimates with 1-3 % share erred by
-    # 2-9 cm per frame, 4-18x the plain floor.
+    # recess) moves its optimum.
     visual_weak_share: float = 0.25
     gate_probability: float = 0.9999
     # external poses

@@ -97,6 +97,7 @@ class TsdfMap:
         self.nearest_pixel = nearest_pixel
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
+        self._ray_cache: dict = {}  # per intrinsics (and device): each pixel's ray, for the ray-cast refinement
 
     @classmethod
     def from_config(cls, cfg: MappingConfig, device: str = "CPU:0") -> "TsdfMap":
@@ -331,25 +332,20 @@ class TsdfMap:
 
     def _camera_rays(self, intrinsics: CameraIntrinsics) -> npt.NDArray[np.float32]:
         """(H, W, 3) each pixel's ray in the camera frame, per metre of depth (cached per intrinsics)."""
-        key = (intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
-        if getattr(self, "_camera_rays_key", None) != key:
+        if intrinsics not in self._ray_cache:
             u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
-            self._camera_rays_grid = np.stack(
+            self._ray_cache[intrinsics] = np.stack(
                 [(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones(u.shape)], -1
             ).astype(np.float32)
-            self._camera_rays_key = key
-        return self._camera_rays_grid
+        return self._ray_cache[intrinsics]
 
     def _ray_directions(self, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], device: o3c.Device) -> o3c.Tensor:
-        """(H, W, 3) world direction of each pixel's ray, scaled to one metre of camera depth."""
-        key = (intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, str(device))
-        if getattr(self, "_rays_key", None) != key:
-            u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
-            dc = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones_like(u, dtype=np.float64)], -1)
-            self._rays_cam = o3c.Tensor(dc.reshape(-1, 3).astype(np.float32), device=device)
-            self._rays_key = key
+        """(H, W, 3) world direction of each pixel's ray, per metre of depth, on ``device``."""
+        key = (intrinsics, str(device))
+        if key not in self._ray_cache:
+            self._ray_cache[key] = o3c.Tensor(self._camera_rays(intrinsics).reshape(-1, 3), device=device)
         R = o3c.Tensor(np.asarray(T_world_camera, dtype=np.float32)[:3, :3].T.copy(), device=device)
-        return (self._rays_cam @ R).reshape((intrinsics.height, intrinsics.width, 3))
+        return (self._ray_cache[key] @ R).reshape((intrinsics.height, intrinsics.width, 3))
 
     # Open3D 0.20's marching cubes crashes the process (SIGSEGV, not an exception) on grids of
     # some tens of thousands of blocks (seen at 43k and 54k, 6 GB resident of 24); larger maps

@@ -116,9 +116,9 @@ class FusedPrior:
         # and of this one instead of the tracked pose against the pose the reference was
         # integrated with. Both tracked poses are aligned to the same stretch of map, so an error of
         # that map against the world cancels and the increment measures the rig's motion; the
-        # estimate is then no longer pulled towards the map, which on the simulated corridor
-        # (seed 7) made it worse (ATE 0.040 m against 0.033 m), so it is off by default. Without
-        # a tracked pose at the reference (lost or rejected there) the integrated pose is used.
+        # estimate is then no longer pulled towards the map, which made the simulated corridor's
+        # fused run worse, so it is off by default. Without a tracked pose at the reference (lost
+        # or rejected there) the integrated pose is used.
         self.visual_increments = visual_increments
         self._T_reference_tracked: npt.NDArray[np.float64] | None = None
         self.sync = SensorSync()
@@ -562,9 +562,9 @@ class GravityAidedPrior:
     centre, so positions are unchanged; vision keeps yaw. The gravity direction in the world is
     taken from the samples before the first frame (or the first interval).
 
-    ``visual_floor_rad`` (0.0005 rad, 0.03 deg) is what tracking's tilt errors measured against
-    a map integrated at the true poses (0.01-0.06 deg). With 0.002 rad the levelling cost TUM
-    fr1_rpy 0.5 mm of ATE (0.0212 against visual 0.0207 m); with 0.0005 it matches vision.
+    ``visual_floor_rad`` (0.0005 rad, 0.03 deg) is of the order of tracking's tilt error against
+    a map integrated at the true poses (``bench/tracking_on_true_map.py``); weighted more, the
+    accelerometer made TUM fr1_rpy's ATE worse than vision's alone.
     """
 
     name = "fused"

@@ -62,9 +62,10 @@ def _images(depth_m: np.ndarray) -> tuple[o3d.t.geometry.Image, o3d.t.geometry.I
     return d, c
 
 
-def _map(free_space: bool = True) -> TsdfMap:
-    m = TsdfMap(voxel_size_m=0.02, block_count=4000, trunc_voxels=5.0, depth_max_m=5.0,
-                raycast_weight_threshold=1.0, free_space_blocks=free_space)
+def _map(corrected: bool = True) -> TsdfMap:
+    """The corridor integrated at seven poses; ``corrected=False``: Open3D's own conventions."""
+    m = TsdfMap(voxel_size_m=0.02, block_count=4000, trunc_voxels=5.0, depth_max_m=5.0, raycast_weight_threshold=1.0,
+                free_space_blocks=corrected, refine_raycast=corrected, nearest_pixel=corrected)
     for i, x in enumerate(np.linspace(0.5, 2.0, 7)):
         d, c = _images(_corridor_depth(_pose(x, 2.0 * (i % 3 - 1))))
         m.integrate(d, c, K, _pose(x, 2.0 * (i % 3 - 1)), SCALE)
@@ -74,6 +75,11 @@ def _map(free_space: bool = True) -> TsdfMap:
 @pytest.fixture(scope="module")
 def corridor_map() -> TsdfMap:
     return _map()
+
+
+@pytest.fixture(scope="module")
+def open3d_map() -> TsdfMap:
+    return _map(corrected=False)
 
 
 def _errors(m: TsdfMap, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,12 +92,15 @@ def _errors(m: TsdfMap, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (model[both] - truth[both]) * along_normal, both
 
 
-def test_the_model_is_where_the_surfaces_are(corridor_map):
+def test_the_model_is_where_the_surfaces_are(corridor_map, open3d_map):
     err, both = _errors(corridor_map, _pose(1.6, 0.7))
     assert both.mean() > 0.9  # nearly every pixel sees the model
-    # along the surface normal, 2 cm voxels; Open3D's ray caster alone: median 9-20 mm, mean up to 15 mm
+    # along the surface normal, 2 cm voxels
     assert abs(np.mean(err)) < 0.0025
     assert np.median(np.abs(err)) < 0.004
+    # with Open3D's own conventions the same scene is off by about half a voxel
+    raw, _ = _errors(open3d_map, _pose(1.6, 0.7))
+    assert np.median(np.abs(raw)) > 1.5 * np.median(np.abs(err))
 
 
 def test_numpy_and_tensor_refinements_agree(corridor_map):
@@ -106,12 +115,14 @@ def test_numpy_and_tensor_refinements_agree(corridor_map):
     assert np.allclose(a, b, atol=0.5)  # depth units: 0.1 mm
 
 
-def test_far_surfaces_seen_across_empty_space_are_not_pulled_forward(corridor_map):
+def test_far_surfaces_seen_across_empty_space_are_not_pulled_forward(corridor_map, open3d_map):
     # the end wall, 4 m ahead across the empty corridor
     T = _pose(2.0)
     truth = _corridor_depth(T)
     err, both = _errors(corridor_map, T)
     far = truth[both] > 3.9
     assert far.sum() > 100
-    # Open3D's ray caster alone: 15-20 mm short, all of it
     assert abs(np.mean(err[far])) < 0.001 and np.median(np.abs(err[far])) < 0.001
+    raw, raw_both = _errors(open3d_map, T)
+    raw_far = truth[raw_both] > 3.9
+    assert np.median(np.abs(raw[raw_far])) > 0.01  # Open3D's conventions: centimetres short
