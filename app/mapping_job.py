@@ -32,7 +32,8 @@ PriorFactory = Callable[[DatasetSource, FusemapSettings], MotionPrior]
 PRIORS: dict[str, PriorFactory] = {
     mode: (
         lambda source, settings, _m=mode: make_prior(
-            _m, rig_of(getattr(source, "root", ".")), R_camera_imu=getattr(source, "accelerometer_in_camera", None)
+            _m, rig_of(getattr(source, "root", ".")), R_camera_imu=getattr(source, "accelerometer_in_camera", None),
+            fusion_settings=settings.fusion,
         )
     )
     for mode in MODES

@@ -33,6 +33,9 @@ class FusemapSettings(BaseSettings):
     camera: CameraConfig = CameraConfig()
     tracking: TrackingConfig = TrackingConfig()
     mapping: MappingConfig = MappingConfig()
+    # settings of the fusion filter (``--fusion fused`` with a wheeled rig), by the names of
+    # ``slam.fusion.FusionConfig``; unknown names are refused when the filter is built
+    fusion: dict[str, Any] = {}
     service: ServiceConfig = ServiceConfig()
 
     def engine(self) -> EngineConfig:

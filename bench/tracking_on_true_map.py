@@ -88,7 +88,9 @@ def _errors(src: TumFolderSource, overrides: dict, start: int, stop: int | None)
         rows.append(np.concatenate([d[:3, 3] * 1000.0, cv2.Rodrigues(d[:3, :3])[0].ravel() * 180.0 / math.pi]))
     e = np.array(rows)
     rms = np.sqrt((e**2).mean(axis=0))
+    mean = e.mean(axis=0)
     return {"frames": len(e), "rms_t_mm": [round(float(x), 1) for x in rms[:3]],
+            "mean_t_mm": [round(float(x), 1) for x in mean[:3]], "mean_rot_deg": [round(float(x), 3) for x in mean[3:]],
             "rms_rot_deg": [round(float(x), 3) for x in rms[3:]], "max_rot_deg": round(float(np.abs(e[:, 3:]).max()), 2)}
 
 
@@ -117,12 +119,13 @@ def main() -> None:
         "Errors of the tracked pose against the true pose, per camera axis (x right, y down, z along the view),",
         "tracking started 1 cm off along the view; 2 cm voxels, as in the fusion experiment.",
         "",
-        "| config | stretch | frames | RMS translation x/y/z (mm) | RMS rotation x/y/z (deg) | max rotation (deg) |",
-        "|---|---|---|---|---|---|",
+        "| config | stretch | frames | RMS translation x/y/z (mm) | RMS rotation x/y/z (deg) | mean rotation x/y/z (deg) | max rotation (deg) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in results:
-        t, q = r["rms_t_mm"], r["rms_rot_deg"]
-        lines.append(f"| {r['config']} | {r['stretch']} | {r['frames']} | {t[0]} / {t[1]} / {t[2]} | {q[0]} / {q[1]} / {q[2]} | {r['max_rot_deg']} |")
+        t, q, m = r["rms_t_mm"], r["rms_rot_deg"], r["mean_rot_deg"]
+        lines.append(f"| {r['config']} | {r['stretch']} | {r['frames']} | {t[0]} / {t[1]} / {t[2]} | {q[0]} / {q[1]} / {q[2]} | "
+                     f"{m[0]} / {m[1]} / {m[2]} | {r['max_rot_deg']} |")
     lines += ["", f"Produced by `python bench/tracking_on_true_map.py{' ' + a.data if a.data else ''}`."]
     (out / "tracking_on_true_map.md").write_text("\n".join(lines) + "\n")
 

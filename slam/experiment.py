@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from slam.evaluation import ate
+from slam.evaluation import ate, associate
 from slam.fusion import FusionConfig
 from slam.geometry import transform_or_identity
-from slam.measure import door_distance, length_error_pct
+from slam.measure import door_distance, door_in_map, length_error_pct
 from slam.motion import ConstantVelocityPrior, MotionPrior
 from slam.priors import FusedPrior, GravityAidedPrior, ThesisPrior, WheelPrior
 from slam.trajectory_io import Trajectory
@@ -67,9 +67,11 @@ def make_prior(
     fusion_config: FusionConfig | None = None,
     force_every: int = 2,
     R_camera_imu: npt.NDArray[np.float64] | None = None,
+    fusion_settings: dict[str, Any] | None = None,
 ) -> MotionPrior:
     """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` is vision levelled
-    by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone."""
+    by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone.
+    ``fusion_settings``: ``FusionConfig`` fields for the fused mode (the settings' ``fusion`` section)."""
     T0 = transform_or_identity(T_world_camera0)
     if mode == "visual":
         return ConstantVelocityPrior(T0)
@@ -85,7 +87,9 @@ def make_prior(
     if mode == "wheel":
         return WheelPrior(rig.calibration, rig.T_base_camera, T0)
     if mode == "fused":
-        cfg = fusion_config or FusionConfig(wheel_noise_per_sqrt_m=rig.calibration.noise_per_sqrt_m)
+        cfg = fusion_config or FusionConfig.from_dict(
+            {"wheel_noise_per_sqrt_m": rig.calibration.noise_per_sqrt_m, **(fusion_settings or {})}
+        )
         return FusedPrior(rig.calibration, rig.T_base_camera, rig.T_base_imu, T0, cfg, visual_at_keyframes_only=True)
     if mode == "thesis":
         return ThesisPrior(rig.calibration, rig.T_base_camera, T0, force_every=force_every)
@@ -120,7 +124,8 @@ def score_mode(
     row["trajectory_length_error_pct"] = length_error_pct(L_est, L_gt)
     if mesh_vertices is not None and doors is not None and true_length_m is not None:
         try:
-            L, fa, fb = door_distance(mesh_vertices, doors[0], doors[1])
+            da, db = doors_in_map(est, gt, doors)
+            L, fa, fb = door_distance(mesh_vertices, da, db)
             row["length_m"] = L
             row["length_error_pct"] = length_error_pct(L, true_length_m)
             row["door_planes"] = {"a_centre": fa.centre.tolist(), "b_centre": fb.centre.tolist(), "rms_m": [fa.rms_m, fb.rms_m]}
@@ -131,6 +136,20 @@ def score_mode(
     if extra:
         row.update(extra)
     return row
+
+
+def doors_in_map(
+    est: Trajectory, gt: Trajectory, doors: tuple[npt.ArrayLike, npt.ArrayLike]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The two doors' rough centres as this run's map drew them: each moved by the map's error
+    at the frame whose true camera position is nearest that door (see ``slam.measure``)."""
+    g, e = associate(gt, est, 0.01, 0.0)
+    out = []
+    for door in doors:
+        d = np.asarray(door, dtype=np.float64)
+        i = int(np.argmin(np.linalg.norm(g.positions - d, axis=1)))
+        out.append(door_in_map(d, e.poses[i], g.poses[i]))
+    return out[0], out[1]
 
 
 def error_along_distance(est: Trajectory, gt: Trajectory) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:

@@ -10,10 +10,14 @@ Nominal state (what the filter believes)::
     s      (1)  wheel scale: true travel = s * nominal travel (both wheels)
     k      (1)  track width scale: true track = k * nominal track
     bg     (3)  gyro bias in base_link (rad/s)
-    pc, Rc      a clone of the base pose at the reference (key) frame (stochastic cloning)
+    pcs, Rcs    clones of the base pose at up to K keyframes (stochastic cloning), each with the
+                id the map's anchors know it by: the current estimate of each keyframe's pose,
+                corrected by later updates, beside ``pcs_map, Rcs_map``, the pose the keyframe
+                was integrated into the map with (fixed); ``pc``/``Rc`` name the newest
+                keyframe's integrated pose, the reference of relative visual measurements
 
-Error state (23): dp 0:3, dth 3:6 (world-frame rotation error, R = Exp(dth) R_hat),
-dv 6:9, dw 9:12, ds 12, dk 13, dbg 14:17, dpc 17:20, dthc 20:23.
+Error state (17 + 6K): dp 0:3, dth 3:6 (world-frame rotation error, R = Exp(dth) R_hat),
+dv 6:9, dw 9:12, ds 12, dk 13, dbg 14:17, then per clone slot j dpc, dthc at 17 + 6j.
 
 Prediction
   * with wheel travel: the mid-point model (eq. 6.18 of the original thesis) driven by
@@ -23,8 +27,12 @@ Prediction
     measurement of (s, k, bg_z). Roll and pitch increments come from the gyro.
   * without wheel travel: constant velocity (v, w), rotation from the gyro if present.
 Updates
-  * visual tracking as a relative pose between the reference frame (the clone: the pose
-    the map around it was built with) and the current frame, covariance = inflation * inverse information, projected onto the
+  * visual tracking as the pose of the current frame against the map, whose error is that of
+    the keyframe poses the map in view was first integrated from: the clones of those keyframes,
+    weighted by their share of the surface in view (``slam.anchors``); up to
+    ``map_keyframe_clones`` keyframes are kept, the one seen longest ago is replaced. Without
+    those shares (or with one clone) it is a relative pose from the newest keyframe.
+    Covariance = inflation * inverse information, projected onto the
     information matrix's well-constrained eigen-directions, chi-square gated;
   * absolute poses of base_link / camera / imu in a named frame (external poses);
   * gravity direction from the accelerometer (roll, pitch), gated;
@@ -37,7 +45,7 @@ update in Joseph form so that P stays symmetric positive definite).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -45,11 +53,11 @@ from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 from scipy.stats import chi2
 
-from slam.geometry import make_T, orthonormalise, se3_log, skew, so3_exp, transform_or_identity
+from slam.geometry import make_T, orthonormalise, se3_exp, se3_log, skew, so3_exp, transform_or_identity
 from slam.types import InputError
 
-N = 23
-IP, ITH, IV, IW, IS, IK, IBG, ICP, ICT = (
+NB = 17  # error-state entries before the clones
+IP, ITH, IV, IW, IS, IK, IBG = (
     slice(0, 3),
     slice(3, 6),
     slice(6, 9),
@@ -57,9 +65,12 @@ IP, ITH, IV, IW, IS, IK, IBG, ICP, ICT = (
     12,
     13,
     slice(14, 17),
-    slice(17, 20),
-    slice(20, 23),
 )
+
+
+def clone_slice(j: int) -> slice:
+    """Error-state entries (dpc, dthc) of clone j (0 = newest)."""
+    return slice(NB + 6 * j, NB + 6 * j + 6)
 GRAVITY = 9.80665
 
 
@@ -99,11 +110,11 @@ class FusionConfig:
     # matrix treats every pixel's residual as independent, which makes a dense alignment look
     # sub-millimetre certain; the tracker's real errors against its own TSDF model are
     # millimetres and hundredths to tenths of a degree (``bench/tracking_on_true_map.py``: 1-5 mm
-    # and 0.01-0.08 deg RMS on the simulated corridor with the map built at the true poses). The
-    # floors and the weak-direction settings below were chosen before the ray-cast corrections
-    # of ``slam.mapping``, when those errors were several times larger; tightening them since
-    # made the corridor's fused run worse (the estimate follows its own map more closely).
-    visual_floor_m: float = 0.005
+    # and 0.01-0.08 deg RMS on the simulated corridor with the map built at the true poses).
+    # On the simulated corridor a 2 mm floor gave fused ATE 0.020-0.022 m against 0.030 m with
+    # 5 mm (the floor chosen before the ray-cast corrections of ``slam.mapping``), and a
+    # wheel-scale std at the end of 0.18 % against 0.36 %.
+    visual_floor_m: float = 0.002
     visual_floor_rad: float = 0.002
     visual_min_information: float = 100.0  # keep eigen-directions with at least this information (1/m^2, 1/rad^2)
     # Keep only directions with at least this share of the strongest direction's information:
@@ -114,7 +125,18 @@ class FusionConfig:
     # more a small error in the model (a partly observed end wall at the range limit, a door
     # recess) moves its optimum.
     visual_weak_share: float = 0.25
+    # the model error of a weakly constrained translation starts from this (its std grows as
+    # share_ref / share): a corridor's axis is pinned by a door recess or a wall at the range
+    # limit, whose place in the model is less certain than that of the walls alongside
+    visual_weak_floor_m: float = 0.005
     gate_probability: float = 0.9999
+    # The map a frame is tracked against was integrated from many keyframes, not from the last
+    # one: the door wall a robot backs away from and returns to is the start's, the corridor
+    # walls ahead are the last metres'. Up to this many keyframe poses are cloned and the
+    # tracked pose's error is their error, weighted by their share of the surface in view. With
+    # 1, the measurement is relative to the newest keyframe: a map lagging the estimate reads
+    # as fresh motion, and a wall integrated at the start gives no more than the last second.
+    map_keyframe_clones: int = 1
     # external poses
     pose_gate_probability: float = 0.99999
     # ground plane: a wheeled rig on a flat floor keeps its base height and stays level. Applied
@@ -153,15 +175,30 @@ class FilterState:
     s: float
     k: float
     bg: npt.NDArray[np.float64]
-    pc: npt.NDArray[np.float64]
-    Rc: npt.NDArray[np.float64]
+    pcs: npt.NDArray[np.float64]  # (K, 3) clone positions (estimates)
+    Rcs: npt.NDArray[np.float64]  # (K, 3, 3) clone orientations (estimates)
     P: npt.NDArray[np.float64]
     distance_m: float = 0.0
+    pcs_map: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((1, 3)))  # as integrated
+    Rcs_map: npt.NDArray[np.float64] = field(default_factory=lambda: np.eye(3)[None].copy())
+    clone_ids: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # keyframe id per slot, -1 empty
+    clone_seen_ns: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # last time a slot's map was seen
+    ref: int = 0  # slot of the newest clone, the reference of relative visual measurements
+
+    @property
+    def pc(self) -> npt.NDArray[np.float64]:
+        """Position the newest keyframe (the reference) was integrated with."""
+        return self.pcs_map[self.ref]
+
+    @property
+    def Rc(self) -> npt.NDArray[np.float64]:
+        return self.Rcs_map[self.ref]
 
     def copy(self) -> "FilterState":
         return FilterState(
             self.t_ns, self.p.copy(), self.R.copy(), self.v.copy(), self.w.copy(), self.s, self.k,
-            self.bg.copy(), self.pc.copy(), self.Rc.copy(), self.P.copy(), self.distance_m,
+            self.bg.copy(), self.pcs.copy(), self.Rcs.copy(), self.P.copy(), self.distance_m,
+            self.pcs_map.copy(), self.Rcs_map.copy(), self.clone_ids.copy(), self.clone_seen_ns.copy(), self.ref,
         )
 
 
@@ -185,6 +222,11 @@ class FusionFilter:
         self.T_base_imu = transform_or_identity(T_base_imu)
         c = self.cfg
         T0 = np.asarray(T_world_base0, dtype=np.float64)
+        if int(c.map_keyframe_clones) < 1:
+            raise InputError(f"map_keyframe_clones must be at least 1, got {c.map_keyframe_clones}")
+        self.K = int(c.map_keyframe_clones)
+        self.n = NB + 6 * self.K
+        N = self.n
         P = np.zeros((N, N))
         d = np.zeros(N)
         d[IP] = c.init_pose_sigma_m**2
@@ -197,9 +239,11 @@ class FusionFilter:
         P[np.diag_indices(N)] = d
         self.x = FilterState(
             int(t0_ns), T0[:3, 3].copy(), T0[:3, :3].copy(), np.zeros(3), np.zeros(3), 1.0, 1.0,
-            np.zeros(3), T0[:3, 3].copy(), T0[:3, :3].copy(), P,
+            np.zeros(3), np.repeat(T0[None, :3, 3], self.K, axis=0), np.repeat(T0[None, :3, :3], self.K, axis=0), P,
+            pcs_map=np.repeat(T0[None, :3, 3], self.K, axis=0), Rcs_map=np.repeat(T0[None, :3, :3], self.K, axis=0),
+            clone_ids=np.full(self.K, -1, np.int64), clone_seen_ns=np.zeros(self.K, np.int64),
         )
-        self._clone()
+        self._clone(0)
 
     # -- views -----------------------------------------------------------------------------
     @property
@@ -238,7 +282,7 @@ class FusionFilter:
 
     # -- machinery -------------------------------------------------------------------------
     def _propagate(self, F: npt.NDArray[np.float64], Q: npt.NDArray[np.float64]) -> None:
-        _, P = kf_predict(np.zeros(N), self.x.P, F=F, Q=Q)
+        _, P = kf_predict(np.zeros(self.n), self.x.P, F=F, Q=Q)
         self.x.P = 0.5 * (P + P.T)
 
     def _update(
@@ -253,9 +297,9 @@ class FusionFilter:
             return UpdateReport(False, math.inf, len(y), "singular innovation covariance"), None
         if gate_p is not None and m2 > chi2.ppf(gate_p, len(y)):
             return UpdateReport(False, m2, len(y), "rejected by chi-square gate"), None
-        dx, P = kf_update(np.zeros(N), self.x.P, y, Rm, H)
+        dx, P = kf_update(np.zeros(self.n), self.x.P, y, Rm, H)
         self.x.P = 0.5 * (P + P.T)
-        self._inject(np.asarray(dx).reshape(N))
+        self._inject(np.asarray(dx).reshape(self.n))
         return UpdateReport(True, m2, len(y)), dx
 
     def _inject(self, dx: npt.NDArray[np.float64]) -> None:
@@ -267,25 +311,39 @@ class FusionFilter:
         x.s = x.s + dx[IS]
         x.k = x.k + dx[IK]
         x.bg = x.bg + dx[IBG]
-        # The clone's nominal value is not moved: it stays the pose the reference frame was
-        # integrated into the map with, which is what tracking's relative pose is measured from;
-        # its covariance (the reference's uncertainty) is updated as usual.
+        # The clones' estimates move with their corrections; beside them each keeps the pose it
+        # was integrated into the map with, so that the map's offset (estimate against
+        # integrated pose) is known to the next visual update. Dropping the correction instead
+        # would leave the filter believing the map where the correction moved the keyframe: a
+        # relative measurement that moves the wheel scale then shifts the estimate off the map.
+        for j in np.flatnonzero(x.clone_ids >= 0):
+            sl = clone_slice(int(j))
+            x.pcs[j] = x.pcs[j] + dx[sl][:3]
+            x.Rcs[j] = orthonormalise(so3_exp(dx[sl][3:]) @ x.Rcs[j])
 
-    def _clone(self) -> None:
-        """Copy the current base pose (and its covariance) into the clone slot."""
+    def _clone(self, keyframe_id: int) -> None:
+        """Copy the current base pose, with its covariance, into a clone slot: an empty one, else
+        the one whose part of the map was seen longest ago."""
         x = self.x
-        x.pc, x.Rc = x.p.copy(), x.R.copy()
-        J = np.eye(N)
-        J[ICP, :] = 0.0
-        J[ICT, :] = 0.0
-        J[ICP, IP] = np.eye(3)
-        J[ICT, ITH] = np.eye(3)
+        empty = np.flatnonzero(x.clone_ids < 0)
+        slot = int(empty[0]) if len(empty) else int(np.argmin(x.clone_seen_ns))
+        x.pcs[slot], x.Rcs[slot] = x.p.copy(), x.R.copy()
+        x.pcs_map[slot], x.Rcs_map[slot] = x.p.copy(), x.R.copy()
+        J = np.eye(self.n)
+        J[clone_slice(slot), :] = 0.0
+        J[clone_slice(slot), 0:6] = np.eye(6)
         P = J @ x.P @ J.T
         x.P = 0.5 * (P + P.T)
+        x.clone_ids[slot], x.clone_seen_ns[slot], x.ref = int(keyframe_id), x.t_ns, slot
 
-    def set_reference(self) -> None:
-        """The current base pose becomes the reference (the clone) of the following visual updates."""
-        self._clone()
+    def set_reference(self, keyframe_id: int = -2) -> None:
+        """The current base pose becomes a keyframe clone (``keyframe_id``: the map's anchor id of
+        that keyframe) and the reference of the following relative visual updates."""
+        self._clone(keyframe_id)
+
+    @property
+    def clone_ids(self) -> list[int]:
+        return [int(i) for i in self.x.clone_ids]
 
     # -- prediction ------------------------------------------------------------------------
     def _wheel_increment(
@@ -352,6 +410,7 @@ class FusionFilter:
         t_b, phi = f0[:3], f0[3:]
         R0 = x.R
         R1 = orthonormalise(R0 @ so3_exp(phi))
+        N = self.n
         F = np.eye(N)
         F[IP, ITH] = -skew(R0 @ t_b)
         A = np.zeros((6, N))  # increment (t_b, phi) w.r.t. the error state
@@ -362,7 +421,7 @@ class FusionFilter:
         F[ITH, :] += R1 @ A[3:]
         F[IV, :] = 0.0
         F[IW, :] = 0.0
-        G = np.zeros((N, 9))
+        G = np.zeros((self.n, 9))
         G[IP] = R0 @ Jn[:3]
         G[ITH] = R1 @ Jn[3:]
         Q = G @ np.diag(qn) @ G.T
@@ -383,7 +442,7 @@ class FusionFilter:
         # the gyro's and the wheels' yaw increments must agree: 0 = (g_z - bg_z dt) - s (dr - dl) / (k b)
         dphi_w = x.s * (dr_m - dl_m) / (x.k * self.b)
         h = (gyro_rad[2] - x.bg[2] * dt) - dphi_w
-        H = np.zeros((1, N))
+        H = np.zeros((1, self.n))
         H[0, IBG.start + 2] = -dt
         H[0, IS] = -dphi_w / x.s
         H[0, IK] = dphi_w / x.k
@@ -395,6 +454,7 @@ class FusionFilter:
         dt = (t1_ns - x.t_ns) * 1e-9
         if dt <= 0:
             return
+        N = self.n
         F = np.eye(N)
         F[IP, IV] = np.eye(3) * dt
         Q = np.zeros((N, N))
@@ -439,6 +499,7 @@ class FusionFilter:
         information: npt.NDArray[np.float64],
         degenerate_directions: npt.NDArray[np.float64] | None = None,
         gate: bool = True,
+        anchors: dict[int, float] | None = None,
     ) -> UpdateReport:
         """Visual update: ``delta_meas`` = inv(T_world_camera at the clone) @ T_world_camera tracked.
 
@@ -446,6 +507,9 @@ class FusionFilter:
         camera frame. Only eigen-directions with enough information are used; directions the
         tracker reported degenerate (unit 6-vectors) are dropped as well. ``gate=False`` applies
         the update without the chi-square test (re-filtering a measurement that was accepted).
+        ``anchors`` (keyframe id -> share of the frame's surface in map parts first integrated from
+        that keyframe, ``slam.anchors``): the map's error is the share-weighted error of those
+        keyframes' clones; without it (or with none of them cloned) it is the reference's.
         """
         c, x = self.cfg, self.x
         Lam = 0.5 * (np.asarray(information, dtype=np.float64) + np.asarray(information, dtype=np.float64).T)
@@ -463,18 +527,29 @@ class FusionFilter:
         Tbc = self.T_base_camera
         T_cam_hat = self.T_world_camera
         T_clone_cam = make_T(x.Rc, x.pc) @ Tbc
-        T_meas = T_clone_cam @ np.asarray(delta_meas, dtype=np.float64)
+        T_tracked = T_clone_cam @ np.asarray(delta_meas, dtype=np.float64)  # in the map's frame
+        wts = self._anchor_weights(anchors)
+        # the map near the keyframes in view is off the world by their estimates' corrections
+        # since they were integrated: move the tracked pose by their weighted mean
+        xi = np.zeros(6)
+        for j in np.flatnonzero(wts):
+            C = make_T(x.Rcs[j], x.pcs[j]) @ np.linalg.inv(make_T(x.Rcs_map[j], x.pcs_map[j]))
+            xi += wts[j] * se3_log(C)
+        T_meas = se3_exp(xi) @ T_tracked
         r0 = se3_log(np.linalg.inv(T_cam_hat) @ T_meas)
-        H = np.zeros((6, N))
+        H = np.zeros((6, self.n))
         H[:, 0:6] = self._pose_jacobian(Tbc)
-        # d r / d clone: the measured pose moves with the clone
+        # d r / d clones: the map, and the pose measured against it, moves with the mean error
+        # of the keyframe poses it was integrated at (a rotation error of a clone turns its part
+        # of the map about that clone's position)
         R_wc = T_cam_hat[:3, :3]
-        d = T_meas[:3, 3] - x.pc
-        Hc = np.zeros((6, 6))
-        Hc[:3, :3] = R_wc.T
-        Hc[:3, 3:] = -R_wc.T @ skew(d)
-        Hc[3:, 3:] = R_wc.T
-        H[:, 17:23] = -Hc
+        for j in np.flatnonzero(wts):
+            d = T_meas[:3, 3] - x.pcs[j]
+            Hc = np.zeros((6, 6))
+            Hc[:3, :3] = R_wc.T
+            Hc[:3, 3:] = -R_wc.T @ skew(d)
+            Hc[3:, 3:] = R_wc.T
+            H[:, clone_slice(int(j))] = -wts[j] * Hc
         y = U.T @ r0
         Hp = U.T @ H
         floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
@@ -492,6 +567,21 @@ class FusionFilter:
                 return UpdateReport(False, float(d2.max()), len(y), "a direction rejected by the per-direction gate")
         return self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
 
+    def _anchor_weights(self, anchors: dict[int, float] | None) -> npt.NDArray[np.float64]:
+        """Weight of each clone slot in the map's error; marks the slots as seen now."""
+        x = self.x
+        w = np.zeros(self.K)
+        if anchors:
+            for j, kid in enumerate(x.clone_ids):
+                if kid >= 0:
+                    w[j] = float(anchors.get(int(kid), 0.0))
+        if w.sum() <= 0.0:
+            w[:] = 0.0
+            w[x.ref] = 1.0
+        w /= w.sum()
+        x.clone_seen_ns[w > 0.02] = x.t_ns
+        return w
+
     def _weak_translation_covariance(self, Lam: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Extra (6, 6) covariance along the translations the alignment barely constrains.
 
@@ -500,7 +590,7 @@ class FusionFilter:
         full matrix mix translation with rotation, so a direction led by a well-measured rotation
         can carry a corridor's axis along with it. Translations holding less than
         ``visual_weak_share`` of the best one's information get a model error whose std grows
-        as ``visual_floor_m * share_ref / share``, in whatever direction of the measurement they
+        as ``visual_weak_floor_m * share_ref / share``, in whatever direction of the measurement they
         appear."""
         c = self.cfg
         Itt, Itr, Irr = Lam[:3, :3], Lam[:3, 3:], Lam[3:, 3:]
@@ -513,7 +603,7 @@ class FusionFilter:
         out = np.zeros((6, 6))
         for j in range(3):
             if share[j] < c.visual_weak_share:
-                sig = min(c.visual_floor_m * c.visual_weak_share / max(float(share[j]), 1e-6), 10.0)
+                sig = min(c.visual_weak_floor_m * c.visual_weak_share / max(float(share[j]), 1e-6), 10.0)
                 d = np.concatenate([mvec[:, j], np.zeros(3)])
                 out += sig**2 * np.outer(d, d)
         return out
@@ -524,7 +614,7 @@ class FusionFilter:
         """Absolute pose of a frame fixed on the base (camera, imu, base_link) in the world."""
         T_hat = self.T_world_base @ T_base_child
         r0 = se3_log(np.linalg.inv(T_hat) @ np.asarray(T_world_child, dtype=np.float64))
-        H = np.zeros((6, N))
+        H = np.zeros((6, self.n))
         H[:, 0:6] = self._pose_jacobian(T_base_child)
         C = np.asarray(covariance, dtype=np.float64)
         C = 0.5 * (C + C.T) + np.eye(6) * 1e-12
@@ -539,7 +629,7 @@ class FusionFilter:
         R_wi = self.x.R @ self.T_base_imu[:3, :3]
         g_w = np.array([0.0, 0.0, GRAVITY])
         h = R_wi.T @ g_w
-        H = np.zeros((3, N))
+        H = np.zeros((3, self.n))
         H[:, ITH] = R_wi.T @ skew(g_w)
         var = c.accel_noise_m_s2**2 + c.accel_motion_m_s2**2 + spread_m_s2**2
         return self._update(a - h, H, np.eye(3) * var, c.gate_probability)[0]
@@ -549,7 +639,7 @@ class FusionFilter:
         c = self.cfg
         z_hat = self.x.R[:, 2]
         r = np.array([height_m - self.x.p[2], -z_hat[0], -z_hat[1]])
-        H = np.zeros((3, N))
+        H = np.zeros((3, self.n))
         H[0, 2] = 1.0
         H[1:3, ITH] = -skew(z_hat)[0:2]
         C = np.diag([c.ground_height_sigma_m**2, c.ground_tilt_sigma_rad**2, c.ground_tilt_sigma_rad**2])

@@ -6,6 +6,12 @@ position (known from the world or picked by an operator), fit a plane to them wi
 followed by a least-squares refit on the inliers, and take the centre of each door as the
 centroid of its inliers projected onto its plane. The corridor length is the horizontal
 distance between the two centres.
+
+A map with a heading error puts the far door metres to the side of where it really is, and
+an operator measuring that mesh would still click on the door. :func:`door_in_map` does the
+same for a scored run: it moves a door's true position by the map's error at the frame
+nearest that door (estimated pose times inverse true pose), so the search box lands on the
+door as that map drew it.
 """
 
 from __future__ import annotations
@@ -89,6 +95,19 @@ def door_distance(
     d = fits[1].centre - fits[0].centre
     d_h = d - (d @ u) * u
     return float(np.linalg.norm(d_h)), fits[0], fits[1]
+
+
+def door_in_map(
+    door_world: npt.ArrayLike, T_est: npt.NDArray[np.float64], T_true: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """Where a map whose pose at some frame is ``T_est`` (truth ``T_true``, both 4x4
+    T_world_camera) drew a point at ``door_world``: ``T_est @ inv(T_true) @ door``."""
+    d = np.asarray(door_world, dtype=np.float64).reshape(3)
+    Te, Tt = np.asarray(T_est, dtype=np.float64), np.asarray(T_true, dtype=np.float64)
+    if Te.shape != (4, 4) or Tt.shape != (4, 4) or not (np.all(np.isfinite(Te)) and np.all(np.isfinite(Tt))):
+        raise InputError("door_in_map needs two finite 4x4 poses (estimated and true T_world_camera)")
+    M = Te @ np.linalg.inv(Tt)
+    return M[:3, :3] @ d + M[:3, 3]
 
 
 def length_error_pct(measured_m: float, truth_m: float) -> float:

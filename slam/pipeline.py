@@ -14,9 +14,8 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 import open3d as o3d
@@ -24,8 +23,10 @@ import open3d.core as o3c
 
 from slam.camera import CameraModel
 from slam.config import EngineConfig
+from slam.anchors import BlockAnchors, surface_points
 from slam.mapping import TsdfMap
 from slam.motion import ConstantVelocityPrior, MotionPrior
+from slam.resample import downsample, tracking_intrinsics
 from slam.tracking import FrameToModelTracker
 from slam.types import CameraIntrinsics, ImuSample, PoseStamped, RgbdFrame, TrackingResult, WheelTicks
 
@@ -104,10 +105,12 @@ class MappingPipeline:
         self.integrate_every = integrate_every
         self.device = o3c.Device(device)
         self.track_intrinsics: CameraIntrinsics = (
-            camera.intrinsics if tracking_scale == 1.0 else camera.intrinsics.scaled(tracking_scale)
+            tracking_intrinsics(camera.intrinsics, tracking_scale)
         )
         self._count = 0
         self.last_result: PipelineResult | None = None
+        self.anchors = BlockAnchors(tsdf.voxel_size_m * tsdf.block_resolution)
+        self.anchor_stride = 4
 
     @classmethod
     def from_config(
@@ -147,10 +150,8 @@ class MappingPipeline:
         if self.tracking_scale == 1.0:
             t_depth, t_colour = depth, colour
         else:
-            K = self.track_intrinsics
             t_depth, t_colour = self._images(
-                cv2.resize(np.asarray(f.depth), (K.width, K.height), interpolation=cv2.INTER_NEAREST),
-                cv2.resize(np.asarray(f.colour), (K.width, K.height), interpolation=cv2.INTER_AREA),
+                *downsample(np.asarray(f.depth), np.asarray(f.colour), f.intrinsics, self.tracking_scale)
             )
         guess = self.prior.predict(f.stamp_ns)
         if self.map.empty:
@@ -159,7 +160,16 @@ class MappingPipeline:
             result = self.tracker.track(
                 f.stamp_ns, t_depth, t_colour, self.track_intrinsics, self.map, guess, f.depth_scale, frame=f
             )
+        keyframe_of = getattr(self.prior, "keyframe_id", None)  # priors that model whose map a frame sees
+        if keyframe_of is not None:
+            depth_m = np.asarray(f.depth, dtype=np.float32) / np.float32(f.depth_scale)
+            if result.ok and result.status != "first":
+                pts = surface_points(depth_m, f.intrinsics, result.T_world_camera, self.anchor_stride)
+                result = replace(result, map_anchors=self.anchors.shares(pts))
         T = self.prior.correct(result)
+        if keyframe_of is not None:
+            points = surface_points(depth_m, f.intrinsics, T, self.anchor_stride)
+            self.anchors.tag(points, int(self.prior.keyframe_id))  # type: ignore[attr-defined]
         self.tracker.set_reference(T, f)
         if self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)

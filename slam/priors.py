@@ -46,6 +46,8 @@ class _FrameRecord:
     degenerate: npt.NDArray[np.float64] | None
     state_after: FilterState | None = None
     new_reference: bool = True
+    keyframe_id: int = -2
+    anchors: dict[int, float] | None = None
 
 
 class _PriorCounters:
@@ -135,6 +137,7 @@ class FusedPrior:
         self._ground_height_m: float | None = None  # base height at the start, for the flat-floor constraint
         self.dropped_late = 0
         self.scale_history: list[tuple[int, float, float, float]] = []  # (stamp, s, k, bg_z)
+        self._keyframe_count = 0
 
     # -- input -----------------------------------------------------------------------------
     def _mark_late(self, stamp_ns: int) -> None:
@@ -252,9 +255,9 @@ class FusedPrior:
             self._advance(rec.stamp_ns)
             if rec.delta is not None and rec.information is not None:
                 # accepted when it arrived: re-apply it, not re-judge it against a slightly different prediction
-                self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate, gate=False)
+                self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate, gate=False, anchors=rec.anchors)
             if rec.new_reference:
-                self.filter.set_reference()
+                self.filter.set_reference(rec.keyframe_id)
             rec.state_after = self.filter.checkpoint()
 
     # -- MotionPrior -----------------------------------------------------------------------
@@ -295,9 +298,10 @@ class FusedPrior:
         elif self.use_vision and result.ok and self._T_reference is not None:
             T_from = self._T_reference_tracked if self._T_reference_tracked is not None else self._T_reference
             delta = np.linalg.inv(T_from) @ np.asarray(result.T_world_camera, dtype=np.float64)
-            rep = f.update_relative_camera(delta, result.information, result.degenerate_directions)
+            rep = f.update_relative_camera(delta, result.information, result.degenerate_directions, anchors=result.map_anchors)
             if rep.accepted:
                 rec.delta, rec.information, rec.degenerate = delta, np.array(result.information), result.degenerate_directions
+                rec.anchors = result.map_anchors
                 self._had_source = True
             else:
                 self.counters.rejected += 1
@@ -310,7 +314,9 @@ class FusedPrior:
         T = f.T_world_camera
         rec.new_reference = self._is_keyframe(T) or rec.delta is not None
         if rec.new_reference:
-            f.set_reference()
+            self._keyframe_count += 1
+            rec.keyframe_id = self._keyframe_count
+            f.set_reference(rec.keyframe_id)
             self._T_reference = T.copy()
             tracked = result.status == "first" or rec.delta is not None
             self._T_reference_tracked = (
@@ -322,6 +328,14 @@ class FusedPrior:
         self.counters.frames += 1
         self.scale_history.append((result.stamp_ns, f.wheel_scale, f.track_scale, float(f.gyro_bias[2])))
         return T
+
+    @property
+    def keyframe_id(self) -> int | None:
+        """Id of the newest keyframe, for tagging the map parts a frame adds (``slam.anchors``);
+        None when the filter keeps a single clone and has no use for them."""
+        if self.filter is None or self.filter.K == 1 or not self.use_vision:
+            return None
+        return self._keyframe_count
 
     def _is_keyframe(self, T: npt.NDArray[np.float64]) -> bool:
         """A new reference once the camera has moved or turned enough, or after enough frames."""

@@ -208,6 +208,9 @@ class TrackingResult:
     min_eigenvalues: tuple[float, ...] = ()
     degenerate_directions: npt.NDArray[np.float64] | None = None  # (k, 6) unit vectors
     seconds: float = 0.0
+    # keyframe id -> share of the frame's surface lying in map blocks first integrated from that
+    # keyframe (``slam.anchors``); filled in by the pipeline when the motion prior asks for it
+    map_anchors: dict[int, float] | None = None
 
     @property
     def ok(self) -> bool:

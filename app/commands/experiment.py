@@ -96,7 +96,8 @@ def experiment(
     s_true = run.true_calibration.radius_left_m / rig.calibration.radius_left_m
     for mode in wanted:
         t_start = time.perf_counter()
-        prior = make_prior("fused" if mode == "external" else mode, rig, T0, force_every=force_every)
+        prior = make_prior("fused" if mode == "external" else mode, rig, T0, force_every=force_every,
+                           fusion_settings=settings.fusion)
         poses = external_poses(gt.stamps_ns, gt.poses, 0.02, 10.0, seed) if mode == "external" else []
         pipeline = MappingPipeline.from_config(source.intrinsics, settings.engine(), prior)
         result = pipeline.run(source, ticks, imu, poses)

@@ -241,7 +241,8 @@ def test_weakly_constrained_direction_gets_a_larger_model_error():
     # with a door recess in view): kept, but trusted less than the same direction at full share
     sigma = {}
     for share in (1.0, 0.03):
-        f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+        # the same floor for every direction and for the weak translation's model error
+        f = FusionFilter(np.eye(4), 0, 0.5, T_BC).with_config(visual_floor_m=0.005, visual_weak_floor_m=0.005)
         f.predict_constant_velocity(100_000_000)
         info = np.diag([1e10] * 6)
         info[2, 2] = 1e10 * share
@@ -250,7 +251,9 @@ def test_weakly_constrained_direction_gets_a_larger_model_error():
         fwd = T_BC[:3, 2]
         sigma[share] = math.sqrt(fwd @ f.P[:3, :3] @ fwd)
     ratio = sigma[0.03] / sigma[1.0]
-    assert 4.0 < ratio < (0.25 / 0.03) * 1.1  # floor's std scaled by share_ref / share
+    # the floor's std scaled by share_ref / share, as the direction's floor and again as the weak
+    # translation's model error (at most sqrt(2) times that together)
+    assert 4.0 < ratio < (0.25 / 0.03) * math.sqrt(2.0) * 1.05
 
 
 def test_direction_far_weaker_than_the_strongest_is_not_used():
@@ -322,7 +325,9 @@ def test_a_corridors_axis_moves_the_estimate_little_even_where_rotation_carries_
     fwd = T_BC[:3, 2]
     moved = {}
     for weak_share in (0.0, 0.25):
-        f = FusionFilter(np.eye(4), 0, 0.5, T_BC).with_config(visual_weak_share=weak_share, visual_min_normalised=0.0)
+        f = FusionFilter(np.eye(4), 0, 0.5, T_BC).with_config(
+            visual_weak_share=weak_share, visual_min_normalised=0.0, visual_floor_m=0.005
+        )
         f.predict_constant_velocity(100_000_000)
         before = f.x.p.copy()
         delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera @ make_T(np.eye(3), [0, 0, 0.03])
@@ -366,3 +371,57 @@ def test_visual_increments_cancel_an_offset_of_the_map():
         T_est, T_gt = _run_prior(prior, t, X, ticks, visual)[-1]
         errors[increments] = float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
     assert errors[True] < 0.001 < 0.006 < errors[False]
+
+
+def _heading_run(clones: int, anchored: bool, seconds: float = 60.0):
+    """Turning back and forth in front of a wall mapped from the start pose (keyframe 0), gyro
+    biased by 2 mrad/s; tracking against that map is off by 1 mm / 0.5 mrad per frame, a new
+    keyframe every second."""
+    from slam.fusion import FusionConfig
+
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC, config=FusionConfig(map_keyframe_clones=clones))
+    rng = np.random.default_rng(5)
+    bias, dt, yaw, t = 0.002, 0.01, 0.0, 0
+    for i in range(int(seconds / dt)):
+        w = 0.3 * math.sin(2 * math.pi * i * dt / 10.0)
+        yaw += w * dt
+        t += int(dt * 1e9)
+        f.predict_constant_velocity(t, np.array([0.0, 0.0, w * dt + bias * dt]) + rng.normal(0, 2.4e-4 * math.sqrt(dt), 3))
+        if i % 100 == 99:
+            T_true = make_T(so3_exp([0.0, 0.0, yaw]), [0.0, 0.0, 0.0]) @ T_BC
+            T_true = T_true @ make_T(so3_exp(rng.normal(0, 5e-4, 3)), rng.normal(0, 1e-3, 3))
+            delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ T_true
+            assert f.update_relative_camera(delta, INFO, anchors={0: 1.0} if anchored else None).accepted
+            f.set_reference(i // 100 + 1)
+    yaw_est = math.atan2(f.x.R[1, 0], f.x.R[0, 0])
+    return abs(yaw_est - yaw), abs(f.gyro_bias[2] - bias)
+
+
+def test_a_map_anchored_at_the_start_pins_the_heading_and_the_gyro_bias():
+    """With the wall's keyframe cloned, tracking against it measures the heading against the start
+    over the whole minute, and the gyro bias follows from it; measured only from the newest
+    keyframe, each frame says no more than the last second's turn."""
+    yaw_rel, bias_rel = _heading_run(1, anchored=False)
+    yaw_anc, bias_anc = _heading_run(8, anchored=True)
+    assert bias_anc < 0.5 * bias_rel and bias_anc < 2e-5
+    assert yaw_anc < 3 * 5e-4 and yaw_rel < 3 * 5e-4  # both within the last frames' tracking error
+
+
+def test_clone_slots_replace_the_one_seen_longest_ago():
+    from slam.fusion import FusionConfig
+
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC, config=FusionConfig(map_keyframe_clones=3))
+    assert f.clone_ids == [0, -1, -1]
+    t = 0
+    for kid in (1, 2):
+        t += 10_000_000
+        f.predict_constant_velocity(t)
+        f.set_reference(kid)
+    assert f.clone_ids == [0, 1, 2]
+    t += 10_000_000
+    f.predict_constant_velocity(t)
+    delta = np.linalg.inv(make_T(f.x.Rc, f.x.pc) @ T_BC) @ f.T_world_camera
+    f.update_relative_camera(delta, INFO, anchors={0: 0.7, 2: 0.3})  # keyframes 0 and 2 are in view
+    f.set_reference(3)
+    assert f.clone_ids == [0, 3, 2]  # 1 was seen longest ago
+    assert _is_spd(f.P)
