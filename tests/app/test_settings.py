@@ -35,3 +35,21 @@ def test_settings_round_trip_through_yaml(tmp_path):
     f.write_text(s.to_yaml())
     again = load_settings(f)
     assert again == s
+
+
+def test_fusion_section_reaches_the_filter_and_unknown_names_are_refused(tmp_path):
+    import numpy as np
+
+    from slam.experiment import Rig, make_prior
+    from slam.types import InputError
+    from slam.wheel_odometry import WheelCalibration
+
+    f = tmp_path / "c.yaml"
+    f.write_text("fusion: {map_keyframe_clones: 3, visual_floor_m: 0.004}\n")
+    s = load_settings(f)
+    rig = Rig(WheelCalibration(), np.eye(4), np.eye(4))
+    prior = make_prior("fused", rig, fusion_settings=s.fusion)
+    assert prior.config.map_keyframe_clones == 3 and prior.config.visual_floor_m == 0.004
+    assert prior.config.wheel_noise_per_sqrt_m == rig.calibration.noise_per_sqrt_m  # the rig's, unless set
+    with pytest.raises(InputError, match="unknown fusion setting"):
+        make_prior("fused", rig, fusion_settings={"no_such_setting": 1})
