@@ -9,8 +9,9 @@ Whatever error remains is the engine's alone: the model's geometry and the align
 estimate drifting underneath. Without a recording it simulates the corridor (seed 7, the fusion
 experiment's run) into bench/results/tmp. Two stretches of it are reported: the featureless
 straight (frames 400-700) and the approach to the far end wall (from frame 1380). Each row is
-one engine configuration: the defaults, and Open3D's own conventions (no nearest-pixel
-integration, no free-space layer, no ray-cast refinement). Writes tracking_on_true_map.md/.json.
+one engine configuration: the defaults, tracking at half resolution (``fusemap map``'s default
+scale on full-size frames), and Open3D's own conventions (no nearest-pixel integration, no
+free-space layer, no ray-cast refinement). Writes tracking_on_true_map.md/.json.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from slam.types import TrackingResult  # noqa: E402
 
 CONFIGS: list[tuple[str, dict]] = [
     ("defaults", {}),
+    ("half-resolution tracking", {"tracking": {"scale": 0.5}}),
     ("Open3D's conventions", {"mapping": {"nearest_pixel": False, "free_space_blocks": False, "refine_raycast": False}}),
 ]
 STRETCHES = [("straight, frames 400-700", 400, 700), ("far end wall, frames 1380-end", 1380, None)]

@@ -19,17 +19,20 @@ import numpy.typing as npt
 from slam.types import CameraIntrinsics
 
 
-def surface_points(
-    depth_m: npt.NDArray[np.floating], K: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64], stride: int = 4
-) -> npt.NDArray[np.float64]:
-    """World points of the valid depth pixels on a ``stride`` grid, (N, 3)."""
+def surface_points(depth_m: npt.NDArray[np.floating], K: CameraIntrinsics, stride: int = 4) -> npt.NDArray[np.float64]:
+    """Camera-frame points of the valid depth pixels on a ``stride`` grid, (N, 3)."""
     d = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
     v, u = np.nonzero(d > 0)
     z = d[v, u]
     x = (u * stride - K.cx) / K.fx * z
     y = (v * stride - K.cy) / K.fy * z
+    return np.column_stack([x, y, z])
+
+
+def in_world(points_camera: npt.NDArray[np.float64], T_world_camera: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(N, 3) camera-frame points in the world."""
     T = np.asarray(T_world_camera, dtype=np.float64)
-    return np.column_stack([x, y, z]) @ T[:3, :3].T + T[:3, 3]
+    return np.asarray(points_camera, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
 
 class BlockAnchors:

@@ -68,9 +68,22 @@ IP, ITH, IV, IW, IS, IK, IBG = (
 )
 
 
+UNTAGGED = -2  # keyframe id of a clone made without one (its part of the map is not anchored)
+
+
 def clone_slice(j: int) -> slice:
-    """Error-state entries (dpc, dthc) of clone j (0 = newest)."""
+    """Error-state entries (dpc, dthc) of clone slot j."""
     return slice(NB + 6 * j, NB + 6 * j + 6)
+
+
+def _rigid_jacobian(R_wc: npt.NDArray[np.float64], lever: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """d local(inv(T_hat) T(dx)) / d(dp, dth) of a frame with orientation R_wc whose position is
+    ``lever`` away from the point the world-frame error (dp, dth) turns about (6x6)."""
+    J = np.zeros((6, 6))
+    J[:3, :3] = R_wc.T
+    J[:3, 3:] = -R_wc.T @ skew(lever)
+    J[3:, 3:] = R_wc.T
+    return J
 GRAVITY = 9.80665
 
 
@@ -111,9 +124,9 @@ class FusionConfig:
     # sub-millimetre certain; the tracker's real errors against its own TSDF model are
     # millimetres and hundredths to tenths of a degree (``bench/tracking_on_true_map.py``: 1-5 mm
     # and 0.01-0.08 deg RMS on the simulated corridor with the map built at the true poses).
-    # On the simulated corridor a 2 mm floor gave fused ATE 0.020-0.022 m against 0.030 m with
-    # 5 mm (the floor chosen before the ray-cast corrections of ``slam.mapping``), and a
-    # wheel-scale std at the end of 0.18 % against 0.36 %.
+    # 2 mm lets the back-and-forth in front of the start's wall of the simulated corridor
+    # calibrate the wheel scale; the 5 mm chosen before the ray-cast corrections of
+    # ``slam.mapping`` left it poorly known (README, fusion experiment).
     visual_floor_m: float = 0.002
     visual_floor_rad: float = 0.002
     visual_min_information: float = 100.0  # keep eigen-directions with at least this information (1/m^2, 1/rad^2)
@@ -336,7 +349,7 @@ class FusionFilter:
         x.P = 0.5 * (P + P.T)
         x.clone_ids[slot], x.clone_seen_ns[slot], x.ref = int(keyframe_id), x.t_ns, slot
 
-    def set_reference(self, keyframe_id: int = -2) -> None:
+    def set_reference(self, keyframe_id: int = UNTAGGED) -> None:
         """The current base pose becomes a keyframe clone (``keyframe_id``: the map's anchor id of
         that keyframe) and the reference of the following relative visual updates."""
         self._clone(keyframe_id)
@@ -482,16 +495,10 @@ class FusionFilter:
         x.t_ns = int(t1_ns)
 
     # -- measurements ----------------------------------------------------------------------
-    def _pose_jacobian(self, T_base_child: npt.NDArray[np.float64], at_clone: bool = False) -> npt.NDArray[np.float64]:
+    def _pose_jacobian(self, T_base_child: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """d local(inv(T_child_hat) T_child(dx)) / d(dp, dth) for a child frame fixed on the base (6x6)."""
-        R_wb = self.x.Rc if at_clone else self.x.R
-        R_wc = R_wb @ T_base_child[:3, :3]
-        a = R_wb @ T_base_child[:3, 3]
-        J = np.zeros((6, 6))
-        J[:3, :3] = R_wc.T
-        J[:3, 3:] = -R_wc.T @ skew(a)
-        J[3:, 3:] = R_wc.T
-        return J
+        R_wb = self.x.R
+        return _rigid_jacobian(R_wb @ T_base_child[:3, :3], R_wb @ T_base_child[:3, 3])
 
     def update_relative_camera(
         self,
@@ -544,12 +551,7 @@ class FusionFilter:
         # of the map about that clone's position)
         R_wc = T_cam_hat[:3, :3]
         for j in np.flatnonzero(wts):
-            d = T_meas[:3, 3] - x.pcs[j]
-            Hc = np.zeros((6, 6))
-            Hc[:3, :3] = R_wc.T
-            Hc[:3, 3:] = -R_wc.T @ skew(d)
-            Hc[3:, 3:] = R_wc.T
-            H[:, clone_slice(int(j))] = -wts[j] * Hc
+            H[:, clone_slice(int(j))] = -wts[j] * _rigid_jacobian(R_wc, T_meas[:3, 3] - x.pcs[j])
         y = U.T @ r0
         Hp = U.T @ H
         floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
@@ -576,7 +578,6 @@ class FusionFilter:
                 if kid >= 0:
                     w[j] = float(anchors.get(int(kid), 0.0))
         if w.sum() <= 0.0:
-            w[:] = 0.0
             w[x.ref] = 1.0
         w /= w.sum()
         x.clone_seen_ns[w > 0.02] = x.t_ns

@@ -23,7 +23,7 @@ import open3d.core as o3c
 
 from slam.camera import CameraModel
 from slam.config import EngineConfig
-from slam.anchors import BlockAnchors, surface_points
+from slam.anchors import BlockAnchors, in_world, surface_points
 from slam.mapping import TsdfMap
 from slam.motion import ConstantVelocityPrior, MotionPrior
 from slam.resample import downsample, tracking_intrinsics
@@ -160,16 +160,15 @@ class MappingPipeline:
             result = self.tracker.track(
                 f.stamp_ns, t_depth, t_colour, self.track_intrinsics, self.map, guess, f.depth_scale, frame=f
             )
-        keyframe_of = getattr(self.prior, "keyframe_id", None)  # priors that model whose map a frame sees
-        if keyframe_of is not None:
-            depth_m = np.asarray(f.depth, dtype=np.float32) / np.float32(f.depth_scale)
+        # priors that model whose map a frame sees (``slam.anchors``) ask for the shares
+        anchored = getattr(self.prior, "keyframe_id", None) is not None
+        if anchored:
+            pts = surface_points(np.asarray(f.depth, dtype=np.float32) / np.float32(f.depth_scale), f.intrinsics, self.anchor_stride)
             if result.ok and result.status != "first":
-                pts = surface_points(depth_m, f.intrinsics, result.T_world_camera, self.anchor_stride)
-                result = replace(result, map_anchors=self.anchors.shares(pts))
+                result = replace(result, map_anchors=self.anchors.shares(in_world(pts, result.T_world_camera)))
         T = self.prior.correct(result)
-        if keyframe_of is not None:
-            points = surface_points(depth_m, f.intrinsics, T, self.anchor_stride)
-            self.anchors.tag(points, int(self.prior.keyframe_id))  # type: ignore[attr-defined]
+        if anchored:
+            self.anchors.tag(in_world(pts, T), int(self.prior.keyframe_id))  # type: ignore[attr-defined]
         self.tracker.set_reference(T, f)
         if self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from filterpy.kalman import KalmanFilter
 
 from slam.fusion import GRAVITY as GRAVITY_M_S2
-from slam.fusion import FilterState, FusionConfig, FusionFilter
+from slam.fusion import UNTAGGED, FilterState, FusionConfig, FusionFilter
 from slam.geometry import make_T, so3_exp, transform_or_identity
 from slam.motion import ConstantVelocityPrior
 from slam.sync import ImuBuffer, SensorSync
@@ -46,7 +46,7 @@ class _FrameRecord:
     degenerate: npt.NDArray[np.float64] | None
     state_after: FilterState | None = None
     new_reference: bool = True
-    keyframe_id: int = -2
+    keyframe_id: int = UNTAGGED
     anchors: dict[int, float] | None = None
 
 

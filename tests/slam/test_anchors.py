@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from slam.anchors import BlockAnchors, surface_points
+from slam.anchors import BlockAnchors, in_world, surface_points
 from slam.geometry import make_T
 from slam.types import CameraIntrinsics
 
@@ -14,7 +14,7 @@ def test_surface_points_of_a_flat_wall():
     depth = np.full((48, 64), 2.0, np.float32)
     depth[:, :8] = 0.0  # no reading
     T = make_T(np.eye(3), [1.0, 0.0, 0.0])
-    P = surface_points(depth, K, T, stride=4)
+    P = in_world(surface_points(depth, K, stride=4), T)
     assert len(P) == 12 * 14
     np.testing.assert_allclose(P[:, 2], 2.0)
     u = np.arange(8, 64, 4)
