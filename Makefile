@@ -9,8 +9,8 @@ setup:
 	bash scripts/setup.sh
 
 demo: setup
-	.venv/bin/fusemap simulate lab --out $(OUT)/lab --seed 1
-	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map
+	.venv/bin/fusemap simulate lab --out $(OUT)/lab --seed 1 --overwrite
+	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map --fusion fused
 	@echo "mesh: $(OUT)/map/mesh.ply  trajectory: $(OUT)/map/trajectory.tum  summary: $(OUT)/map/summary.json"
 
 test: setup

@@ -8,7 +8,8 @@ before that from the true pose (with an along-axis offset of 1 cm, so that track
 Whatever error remains is the engine's alone: the model's geometry and the alignment, with no
 estimate drifting underneath. Without a recording it simulates the corridor (seed 7, the fusion
 experiment's run) into bench/results/tmp. Two stretches of it are reported: the featureless
-straight (frames 400-700) and the approach to the far end wall (from frame 1380). Each row is
+straight (frames 400-700), the approach to the far end wall (from frame 1380, 5 m away) and
+its last 3 m (from frame 1430), where the wall is in range and pins the axis. Each row is
 one engine configuration: the defaults, tracking at half resolution (``fusemap map``'s default
 scale on full-size frames), and Open3D's own conventions (no nearest-pixel integration, no
 free-space layer, no ray-cast refinement). Writes tracking_on_true_map.md/.json.
@@ -38,7 +39,11 @@ CONFIGS: list[tuple[str, dict]] = [
     ("half-resolution tracking", {"tracking": {"scale": 0.5}}),
     ("Open3D's conventions", {"mapping": {"nearest_pixel": False, "free_space_blocks": False, "refine_raycast": False}}),
 ]
-STRETCHES = [("straight, frames 400-700", 400, 700), ("far end wall, frames 1380-end", 1380, None)]
+STRETCHES = [
+    ("straight, frames 400-700", 400, 700),
+    ("far end wall, frames 1380-end", 1380, None),
+    ("last 3 m before the far wall, frames 1430-end", 1430, None),  # the wall constrains the axis
+]
 BASE = {"mapping": {"voxel_size_m": 0.02, "block_count": 30000}, "tracking": {"scale": 1.0}}  # the experiment's
 
 
@@ -91,7 +96,7 @@ def _errors(src: TumFolderSource, overrides: dict, start: int, stop: int | None)
     e = np.array(rows)
     rms = np.sqrt((e**2).mean(axis=0))
     mean = e.mean(axis=0)
-    return {"frames": len(e), "rms_t_mm": [round(float(x), 1) for x in rms[:3]],
+    return {"frames": len(e), "rms_t_mm": [round(float(x), 2) for x in rms[:3]],
             "mean_t_mm": [round(float(x), 1) for x in mean[:3]], "mean_rot_deg": [round(float(x), 3) for x in mean[3:]],
             "rms_rot_deg": [round(float(x), 3) for x in rms[3:]], "max_rot_deg": round(float(np.abs(e[:, 3:]).max()), 2)}
 

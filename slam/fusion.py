@@ -69,6 +69,7 @@ IP, ITH, IV, IW, IS, IK, IBG = (
 
 
 UNTAGGED = -2  # keyframe id of a clone made without one (its part of the map is not anchored)
+EMPTY = -1  # keyframe id of a clone slot that holds no clone yet
 
 
 def clone_slice(j: int) -> slice:
@@ -150,6 +151,10 @@ class FusionConfig:
     # 1, the measurement is relative to the newest keyframe: a map lagging the estimate reads
     # as fresh motion, and a wall integrated at the start gives no more than the last second.
     map_keyframe_clones: int = 1
+    # Travel over which the map's offset from the estimate (``FusionFilter.T_map_camera``) shrinks
+    # by a factor e: about the depth range, beyond which surfaces integrated at the old offset
+    # are out of view. 0 integrates at the estimate itself.
+    map_offset_relax_m: float = 3.0
     # external poses
     pose_gate_probability: float = 0.99999
     # ground plane: a wheeled rig on a flat floor keeps its base height and stays level. Applied
@@ -197,6 +202,9 @@ class FilterState:
     clone_ids: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # keyframe id per slot, -1 empty
     clone_seen_ns: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # last time a slot's map was seen
     ref: int = 0  # slot of the newest clone, the reference of relative visual measurements
+    # T_world_map: the estimate's offset from the map it builds (see ``FusionFilter.T_map_camera``)
+    M: npt.NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
+    T_relaxed: npt.NDArray[np.float64] | None = None  # base pose at the last relaxation of M
 
     @property
     def pc(self) -> npt.NDArray[np.float64]:
@@ -212,6 +220,7 @@ class FilterState:
             self.t_ns, self.p.copy(), self.R.copy(), self.v.copy(), self.w.copy(), self.s, self.k,
             self.bg.copy(), self.pcs.copy(), self.Rcs.copy(), self.P.copy(), self.distance_m,
             self.pcs_map.copy(), self.Rcs_map.copy(), self.clone_ids.copy(), self.clone_seen_ns.copy(), self.ref,
+            self.M.copy(), None if self.T_relaxed is None else self.T_relaxed.copy(),
         )
 
 
@@ -254,7 +263,7 @@ class FusionFilter:
             int(t0_ns), T0[:3, 3].copy(), T0[:3, :3].copy(), np.zeros(3), np.zeros(3), 1.0, 1.0,
             np.zeros(3), np.repeat(T0[None, :3, 3], self.K, axis=0), np.repeat(T0[None, :3, :3], self.K, axis=0), P,
             pcs_map=np.repeat(T0[None, :3, 3], self.K, axis=0), Rcs_map=np.repeat(T0[None, :3, :3], self.K, axis=0),
-            clone_ids=np.full(self.K, -1, np.int64), clone_seen_ns=np.zeros(self.K, np.int64),
+            clone_ids=np.full(self.K, EMPTY, np.int64), clone_seen_ns=np.zeros(self.K, np.int64),
         )
         self._clone(0)
 
@@ -274,6 +283,38 @@ class FusionFilter:
     @property
     def T_world_camera(self) -> npt.NDArray[np.float64]:
         return self.T_world_base @ self.T_base_camera
+
+    @property
+    def T_map_world(self) -> npt.NDArray[np.float64]:
+        return np.linalg.inv(self.x.M)
+
+    @property
+    def T_map_camera(self) -> npt.NDArray[np.float64]:
+        """The camera pose in the frame of the map this filter's frames are integrated into.
+
+        A visual update that moves the reference keyframe's estimate as well as the current
+        one (the wheel scale changed, so everything driven since the start is elsewhere) corrects
+        the poses the map was built with, but the map cannot follow. Frames keep being
+        integrated where that map has them, offset from the estimate by the accumulated
+        correction, which relaxes towards the estimate as the rig drives on and the map in view
+        is rebuilt (``map_offset_relax_m``); otherwise the next frames would add the same walls
+        a few centimetres away from where the map holds them, and the next measurement against
+        that blend would read the gap as motion."""
+        return self.T_map_world @ self.T_world_camera
+
+    def relax_map_offset(self) -> None:
+        """Shrink the map offset by the share ``travel / map_offset_relax_m`` of itself, where
+        travel is the base's motion since the last call (a radian of turn counts as a metre)."""
+        x = self.x
+        T = make_T(x.R, x.p)
+        if x.T_relaxed is not None:
+            d = se3_log(np.linalg.inv(x.T_relaxed) @ T)
+            travel = float(np.linalg.norm(d[:3]) + np.linalg.norm(d[3:]))
+            L = self.cfg.map_offset_relax_m
+            a = 1.0 if L <= 0 else min(1.0, travel / L)
+            if a > 0.0:
+                x.M = se3_exp((1.0 - a) * se3_log(x.M))
+        x.T_relaxed = T
 
     @property
     def wheel_scale(self) -> float:
@@ -329,7 +370,7 @@ class FusionFilter:
         # integrated pose) is known to the next visual update. Dropping the correction instead
         # would leave the filter believing the map where the correction moved the keyframe: a
         # relative measurement that moves the wheel scale then shifts the estimate off the map.
-        for j in np.flatnonzero(x.clone_ids >= 0):
+        for j in np.flatnonzero(x.clone_ids != EMPTY):
             sl = clone_slice(int(j))
             x.pcs[j] = x.pcs[j] + dx[sl][:3]
             x.Rcs[j] = orthonormalise(so3_exp(dx[sl][3:]) @ x.Rcs[j])
@@ -338,10 +379,11 @@ class FusionFilter:
         """Copy the current base pose, with its covariance, into a clone slot: an empty one, else
         the one whose part of the map was seen longest ago."""
         x = self.x
-        empty = np.flatnonzero(x.clone_ids < 0)
+        empty = np.flatnonzero(x.clone_ids == EMPTY)
         slot = int(empty[0]) if len(empty) else int(np.argmin(x.clone_seen_ns))
         x.pcs[slot], x.Rcs[slot] = x.p.copy(), x.R.copy()
-        x.pcs_map[slot], x.Rcs_map[slot] = x.p.copy(), x.R.copy()
+        T_map = np.linalg.inv(x.M) @ make_T(x.R, x.p)  # where the map holds it (integrated there)
+        x.pcs_map[slot], x.Rcs_map[slot] = T_map[:3, 3].copy(), orthonormalise(T_map[:3, :3])
         J = np.eye(self.n)
         J[clone_slice(slot), :] = 0.0
         J[clone_slice(slot), 0:6] = np.eye(6)
@@ -349,10 +391,17 @@ class FusionFilter:
         x.P = 0.5 * (P + P.T)
         x.clone_ids[slot], x.clone_seen_ns[slot], x.ref = int(keyframe_id), x.t_ns, slot
 
-    def set_reference(self, keyframe_id: int = UNTAGGED) -> None:
+    def set_reference(self, keyframe_id: int = UNTAGGED, T_world_base_integrated: npt.NDArray[np.float64] | None = None) -> None:
         """The current base pose becomes a keyframe clone (``keyframe_id``: the map's anchor id of
-        that keyframe) and the reference of the following relative visual updates."""
+        that keyframe) and the reference of the following relative visual updates.
+
+        ``T_world_base_integrated``: the pose the keyframe was integrated into the map with, when
+        that is not the current estimate (re-filtering after late data moves the estimate of a
+        frame whose pose the map already holds); the difference is the map's offset there."""
         self._clone(keyframe_id)
+        if T_world_base_integrated is not None:
+            T = np.asarray(T_world_base_integrated, dtype=np.float64)
+            self.x.pcs_map[self.x.ref], self.x.Rcs_map[self.x.ref] = T[:3, 3].copy(), orthonormalise(T[:3, :3])
 
     @property
     def clone_ids(self) -> list[int]:
@@ -432,14 +481,19 @@ class FusionFilter:
         A[:, IBG] = Jbg
         F[IP, :] += R0 @ A[:3]
         F[ITH, :] += R1 @ A[3:]
+        # the velocities are this step's increments over dt (world, body): their errors are the
+        # increment's, over dt, and they carry the constant-velocity extrapolation to a frame
+        # that falls after the newest tick sample
         F[IV, :] = 0.0
-        F[IW, :] = 0.0
+        F[IV, ITH] = -skew(R0 @ t_b) / dt
+        F[IV, :] += R0 @ A[:3] / dt
+        F[IW, :] = A[3:] / dt
         G = np.zeros((self.n, 9))
         G[IP] = R0 @ Jn[:3]
         G[ITH] = R1 @ Jn[3:]
+        G[IV] = R0 @ Jn[:3] / dt
+        G[IW] = Jn[3:] / dt
         Q = G @ np.diag(qn) @ G.T
-        Q[IV, IV] += np.eye(3) * c.init_velocity_sigma_m_s**2
-        Q[IW, IW] += np.eye(3) * c.init_angular_velocity_sigma_rad_s**2
         Q[IS, IS] += c.scale_walk_per_sqrt_m**2 * (travel + 1e-6)
         Q[IK, IK] += c.track_walk_per_sqrt_m**2 * (travel + 1e-6)
         Q[IBG, IBG] += np.eye(3) * c.gyro_bias_walk_rad_s_sqrt_s**2 * dt
@@ -567,7 +621,13 @@ class FusionFilter:
             d2 = y**2 / np.diag(S)
             if np.any(d2 > chi2.ppf(c.gate_probability, 1)):
                 return UpdateReport(False, float(d2.max()), len(y), "a direction rejected by the per-direction gate")
-        return self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
+        T_ref_before = make_T(x.Rcs[x.ref], x.pcs[x.ref])
+        rep = self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
+        if rep.accepted and c.map_offset_relax_m > 0:
+            # the part of the correction the reference keyframe shares: the map's offset grows by it
+            x = self.x
+            x.M = make_T(x.Rcs[x.ref], x.pcs[x.ref]) @ np.linalg.inv(T_ref_before) @ x.M
+        return rep
 
     def _anchor_weights(self, anchors: dict[int, float] | None) -> npt.NDArray[np.float64]:
         """Weight of each clone slot in the map's error; marks the slots as seen now."""

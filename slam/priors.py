@@ -48,6 +48,7 @@ class _FrameRecord:
     new_reference: bool = True
     keyframe_id: int = UNTAGGED
     anchors: dict[int, float] | None = None
+    T_integrated: npt.NDArray[np.float64] | None = None  # camera pose returned for mapping
 
 
 class _PriorCounters:
@@ -256,8 +257,11 @@ class FusedPrior:
             if rec.delta is not None and rec.information is not None:
                 # accepted when it arrived: re-apply it, not re-judge it against a slightly different prediction
                 self.filter.update_relative_camera(rec.delta, rec.information, rec.degenerate, gate=False, anchors=rec.anchors)
+            self.filter.relax_map_offset()
             if rec.new_reference:
-                self.filter.set_reference(rec.keyframe_id)
+                # the map holds this keyframe at the pose returned then, not at the re-filtered one
+                T_int = None if rec.T_integrated is None else rec.T_integrated @ np.linalg.inv(self.T_base_camera)
+                self.filter.set_reference(rec.keyframe_id, T_int)
             rec.state_after = self.filter.checkpoint()
 
     # -- MotionPrior -----------------------------------------------------------------------
@@ -277,11 +281,11 @@ class FusedPrior:
         if self._dirty_ns is not None:
             self._replay()
         if self._history and self._history[-1].state_after is None and self._history[-1].stamp_ns == stamp_ns:
-            return self.filter.T_world_camera
+            return self.filter.T_map_camera
         self._had_source = False
         self._advance(stamp_ns)
         self._history.append(_FrameRecord(stamp_ns, None, None, None, None))
-        return self.filter.T_world_camera
+        return self.filter.T_map_camera  # tracking's guess, in the frame of the map it tracks against
 
     def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
         f = self.filter
@@ -311,7 +315,9 @@ class FusedPrior:
             self.counters.mark_visual_failure(idx)
         if not self._had_source:
             self.counters.lost_frames += 1
-        T = f.T_world_camera
+        f.relax_map_offset()
+        T = f.T_map_camera  # integrated where the map has this frame (``FusionFilter.T_map_camera``)
+        rec.T_integrated = T.copy()
         rec.new_reference = self._is_keyframe(T) or rec.delta is not None
         if rec.new_reference:
             self._keyframe_count += 1

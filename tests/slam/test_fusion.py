@@ -379,7 +379,7 @@ def _heading_run(clones: int, anchored: bool, seconds: float = 60.0):
     keyframe every second."""
     from slam.fusion import FusionConfig
 
-    f = FusionFilter(np.eye(4), 0, 0.5, T_BC, config=FusionConfig(map_keyframe_clones=clones))
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC, config=FusionConfig(map_keyframe_clones=clones, map_offset_relax_m=0.0))
     rng = np.random.default_rng(5)
     bias, dt, yaw, t = 0.002, 0.01, 0.0, 0
     for i in range(int(seconds / dt)):
@@ -425,3 +425,60 @@ def test_clone_slots_replace_the_one_seen_longest_ago():
     f.set_reference(3)
     assert f.clone_ids == [0, 3, 2]  # 1 was seen longest ago
     assert _is_spd(f.P)
+
+
+def test_a_scale_correction_far_from_the_start_moves_the_estimate_not_the_map():
+    """20 m of wheels that overcount by 1 %, then vision measures the last half metre: the wheel
+    scale drops, and with it the estimate of everything driven since the start, by centimetres.
+    The map those 20 m built stays where it is, so the pose a frame is integrated with moves only
+    by the half metre's correction; the offset relaxes once the rig has driven on."""
+    f = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    t, step = 0, 0.005
+
+    def drive(metres: float) -> None:
+        nonlocal t
+        for _ in range(int(round(metres / step))):
+            t += 10_000_000
+            f.predict_wheels(t, step, step)
+            f.relax_map_offset()
+
+    drive(20.0)
+    f.set_reference()
+    T_ref_map = make_T(f.x.Rc, f.x.pc) @ T_BC
+    drive(0.5)
+    Tw0, Tm0 = f.T_world_camera, f.T_map_camera
+    assert np.allclose(Tw0, Tm0)
+    # the camera (looking along the base's x) really moved 0.5 m / 1.01 since the reference
+    delta = make_T(np.eye(3), [0.0, 0.0, 0.5 / 1.01])
+    assert f.update_relative_camera(delta, INFO, gate=False).accepted
+    Tw1, Tm1 = f.T_world_camera, f.T_map_camera
+    assert f.wheel_scale < 0.999
+    assert np.linalg.norm(Tw1[:3, 3] - Tw0[:3, 3]) > 0.02  # the estimate: 20 m times the scale's change
+    assert np.linalg.norm(Tm1[:3, 3] - Tm0[:3, 3]) < 0.006  # the map's frame: the half metre's share
+    assert np.allclose((np.linalg.inv(T_ref_map) @ Tm1)[2, 3], 0.5 / 1.01, atol=0.003)
+    f.set_reference()
+    assert np.allclose(make_T(f.x.Rc, f.x.pc) @ T_BC, Tm1)  # the new keyframe sits where it is integrated
+    offset = np.linalg.norm(f.T_map_camera[:3, 3] - f.T_world_camera[:3, 3])
+    drive(3.0 * f.cfg.map_offset_relax_m)
+    assert np.linalg.norm(f.T_map_camera[:3, 3] - f.T_world_camera[:3, 3]) < 0.06 * offset  # e^-3
+
+
+def test_a_keyframe_refiltered_after_late_ticks_keeps_the_pose_it_was_integrated_with():
+    """Ticks arrive just after each frame, so every frame is re-filtered once they do; the map
+    holds each keyframe at the pose returned for it then, and so must the reference clone."""
+    t, X, _, ticks = _drive(4.0)
+    prior = FusedPrior(WheelCalibration().with_errors(1.01, 1.0), T_BC, T_world_camera0=T_BC, use_gyro=False, use_accel=False)
+    rng = np.random.default_rng(3)
+    k, returned = 0, None
+    for i in range(0, len(t), 3):
+        stamp = int(round(t[i] * 1e9))
+        while k < len(ticks) and ticks[k].stamp_ns < stamp:  # the tick at the frame's own time comes late
+            prior.add_wheel_ticks(ticks[k])
+            k += 1
+        guess = prior.predict(stamp)
+        if returned is not None:
+            f = prior.filter
+            assert np.allclose(make_T(f.x.Rc, f.x.pc) @ T_BC, returned, atol=1e-9)
+        T_gt = _T_world_base(X[i]) @ T_BC
+        T = T_gt @ make_T(so3_exp(rng.normal(0, 0.0005, 3)), rng.normal(0, 0.001, 3))
+        returned = prior.correct(TrackingResult(stamp, T, guess, 0.9, 0.01, INFO, "ok" if i else "first"))
