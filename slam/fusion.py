@@ -202,9 +202,9 @@ class FilterState:
     clone_ids: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # keyframe id per slot, -1 empty
     clone_seen_ns: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(1, np.int64))  # last time a slot's map was seen
     ref: int = 0  # slot of the newest clone, the reference of relative visual measurements
-    # T_world_map: the estimate's offset from the map it builds (see ``FusionFilter.T_map_camera``)
-    M: npt.NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
-    T_relaxed: npt.NDArray[np.float64] | None = None  # base pose at the last relaxation of M
+    # the estimate's offset from the map it builds (see ``FusionFilter.T_map_camera``)
+    T_world_map: npt.NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
+    T_relaxed: npt.NDArray[np.float64] | None = None  # base pose at the last relaxation of T_world_map
 
     @property
     def pc(self) -> npt.NDArray[np.float64]:
@@ -220,7 +220,7 @@ class FilterState:
             self.t_ns, self.p.copy(), self.R.copy(), self.v.copy(), self.w.copy(), self.s, self.k,
             self.bg.copy(), self.pcs.copy(), self.Rcs.copy(), self.P.copy(), self.distance_m,
             self.pcs_map.copy(), self.Rcs_map.copy(), self.clone_ids.copy(), self.clone_seen_ns.copy(), self.ref,
-            self.M.copy(), None if self.T_relaxed is None else self.T_relaxed.copy(),
+            self.T_world_map.copy(), None if self.T_relaxed is None else self.T_relaxed.copy(),
         )
 
 
@@ -286,7 +286,7 @@ class FusionFilter:
 
     @property
     def T_map_world(self) -> npt.NDArray[np.float64]:
-        return np.linalg.inv(self.x.M)
+        return np.linalg.inv(self.x.T_world_map)
 
     @property
     def T_map_camera(self) -> npt.NDArray[np.float64]:
@@ -313,7 +313,7 @@ class FusionFilter:
             L = self.cfg.map_offset_relax_m
             a = 1.0 if L <= 0 else min(1.0, travel / L)
             if a > 0.0:
-                x.M = se3_exp((1.0 - a) * se3_log(x.M))
+                x.T_world_map = se3_exp((1.0 - a) * se3_log(x.T_world_map))
         x.T_relaxed = T
 
     @property
@@ -382,7 +382,7 @@ class FusionFilter:
         empty = np.flatnonzero(x.clone_ids == EMPTY)
         slot = int(empty[0]) if len(empty) else int(np.argmin(x.clone_seen_ns))
         x.pcs[slot], x.Rcs[slot] = x.p.copy(), x.R.copy()
-        T_map = np.linalg.inv(x.M) @ make_T(x.R, x.p)  # where the map holds it (integrated there)
+        T_map = np.linalg.inv(x.T_world_map) @ make_T(x.R, x.p)  # where the map holds it (integrated there)
         x.pcs_map[slot], x.Rcs_map[slot] = T_map[:3, 3].copy(), orthonormalise(T_map[:3, :3])
         J = np.eye(self.n)
         J[clone_slice(slot), :] = 0.0
@@ -626,7 +626,7 @@ class FusionFilter:
         if rep.accepted and c.map_offset_relax_m > 0:
             # the part of the correction the reference keyframe shares: the map's offset grows by it
             x = self.x
-            x.M = make_T(x.Rcs[x.ref], x.pcs[x.ref]) @ np.linalg.inv(T_ref_before) @ x.M
+            x.T_world_map = make_T(x.Rcs[x.ref], x.pcs[x.ref]) @ np.linalg.inv(T_ref_before) @ x.T_world_map
         return rep
 
     def _anchor_weights(self, anchors: dict[int, float] | None) -> npt.NDArray[np.float64]:

@@ -359,6 +359,8 @@ class FusedPrior:
                 track_scale=self.filter.track_scale,
                 gyro_bias_rad_s=self.filter.gyro_bias.tolist(),
                 wheel_scale_sigma=float(math.sqrt(self.filter.P[12, 12])),
+                # how far the map's frame is from the estimate now (``FusionFilter.T_map_camera``)
+                map_offset_m=float(np.linalg.norm(self.filter.x.T_world_map[:3, 3])),
             )
         d.update(late_samples=self.sync.late_count, dropped_late=self.dropped_late)
         return d
