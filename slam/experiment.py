@@ -71,7 +71,12 @@ def make_prior(
 ) -> MotionPrior:
     """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` is vision levelled
     by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone.
-    ``fusion_settings``: ``FusionConfig`` fields for the fused mode (the settings' ``fusion`` section)."""
+    ``fusion_settings``: ``FusionConfig`` fields for the fused mode (the settings' ``fusion`` section).
+    ``T_world_camera0``: the first camera pose; by default, on a rig, the base stands at the world's
+    origin on the floor (z up, so gravity and the floor plane are where the filter expects them),
+    and a hand-held camera starts at the identity."""
+    if T_world_camera0 is None and rig is not None:
+        T_world_camera0 = rig.T_base_camera
     T0 = transform_or_identity(T_world_camera0)
     if mode == "visual":
         return ConstantVelocityPrior(T0)
