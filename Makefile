@@ -10,7 +10,7 @@ setup:
 
 demo: setup
 	.venv/bin/fusemap simulate lab --out $(OUT)/lab --seed 1 --overwrite
-	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map --fusion fused
+	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map
 	@echo "mesh: $(OUT)/map/mesh.ply  trajectory: $(OUT)/map/trajectory.tum  summary: $(OUT)/map/summary.json"
 
 test: setup

@@ -40,6 +40,17 @@ PRIORS: dict[str, PriorFactory] = {
 }
 
 
+AUTO = "auto"  # fused on a rig with wheel odometry, vision alone otherwise
+
+
+def resolve_fusion(fusion: str, source: DatasetSource) -> str:
+    """The mode ``auto`` stands for with this source: a recording whose ``calibration.yaml``
+    describes wheels is mapped with the fusion filter, anything else with vision alone."""
+    if fusion != AUTO:
+        return fusion
+    return "fused" if rig_of(getattr(source, "root", ".")) is not None else "visual"
+
+
 @dataclass(frozen=True)
 class MappingRun:
     result: PipelineResult
@@ -84,8 +95,9 @@ def run_mapping(
     write_mesh: bool = True,
     write_map: bool = True,
 ) -> MappingRun:
+    fusion = resolve_fusion(fusion, source)
     if fusion not in PRIORS:
-        raise ValueError(f"unknown fusion mode {fusion!r}; choose one of {', '.join(PRIORS)}")
+        raise ValueError(f"unknown fusion mode {fusion!r}; choose one of {AUTO}, {', '.join(PRIORS)}")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.yaml").write_text(settings.to_yaml())
     prior = PRIORS[fusion](source, settings)
