@@ -375,14 +375,15 @@ class FusionFilter:
             x.pcs[j] = x.pcs[j] + dx[sl][:3]
             x.Rcs[j] = orthonormalise(so3_exp(dx[sl][3:]) @ x.Rcs[j])
 
-    def _clone(self, keyframe_id: int) -> None:
+    def _clone(self, keyframe_id: int, T_map_base: npt.NDArray[np.float64] | None = None) -> None:
         """Copy the current base pose, with its covariance, into a clone slot: an empty one, else
-        the one whose part of the map was seen longest ago."""
+        the one whose part of the map was seen longest ago. ``T_map_base``: the pose it was
+        integrated with, by default where the map's frame has the current estimate."""
         x = self.x
         empty = np.flatnonzero(x.clone_ids == EMPTY)
         slot = int(empty[0]) if len(empty) else int(np.argmin(x.clone_seen_ns))
         x.pcs[slot], x.Rcs[slot] = x.p.copy(), x.R.copy()
-        T_map = np.linalg.inv(x.T_world_map) @ make_T(x.R, x.p)  # where the map holds it (integrated there)
+        T_map = self.T_map_world @ self.T_world_base if T_map_base is None else np.asarray(T_map_base, dtype=np.float64)
         x.pcs_map[slot], x.Rcs_map[slot] = T_map[:3, 3].copy(), orthonormalise(T_map[:3, :3])
         J = np.eye(self.n)
         J[clone_slice(slot), :] = 0.0
@@ -398,10 +399,7 @@ class FusionFilter:
         ``T_world_base_integrated``: the pose the keyframe was integrated into the map with, when
         that is not the current estimate (re-filtering after late data moves the estimate of a
         frame whose pose the map already holds); the difference is the map's offset there."""
-        self._clone(keyframe_id)
-        if T_world_base_integrated is not None:
-            T = np.asarray(T_world_base_integrated, dtype=np.float64)
-            self.x.pcs_map[self.x.ref], self.x.Rcs_map[self.x.ref] = T[:3, 3].copy(), orthonormalise(T[:3, :3])
+        self._clone(keyframe_id, T_world_base_integrated)
 
     @property
     def clone_ids(self) -> list[int]:
@@ -488,7 +486,7 @@ class FusionFilter:
         F[IV, ITH] = -skew(R0 @ t_b) / dt
         F[IV, :] += R0 @ A[:3] / dt
         F[IW, :] = A[3:] / dt
-        G = np.zeros((self.n, 9))
+        G = np.zeros((N, 9))
         G[IP] = R0 @ Jn[:3]
         G[ITH] = R1 @ Jn[3:]
         G[IV] = R0 @ Jn[:3] / dt
