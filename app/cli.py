@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import faulthandler
 import importlib
+import pkgutil
 
 import typer
 
+from app import commands as _commands
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="fusemap: dense RGB-D mapping with wheel/IMU fusion")
 
-# Each command group lives in app/commands/<name>.py and registers itself here.
-COMMAND_MODULES = ["map", "eval", "simulate", "odom", "experiment"]
+# Each command group lives in app/commands/<name>.py and registers itself (``register(app)``);
+# the help lists the ones named here first, then the rest by name.
+FIRST = ["demo", "serve", "map", "simulate", "eval"]
+_FOUND = {m.name for m in pkgutil.iter_modules(_commands.__path__) if not m.name.startswith("_")}
+COMMAND_MODULES = [m for m in FIRST if m in _FOUND] + sorted(_FOUND - set(FIRST))
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"app.commands.{_name}").register(app)

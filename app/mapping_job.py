@@ -17,38 +17,13 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
+from app.runs import build_run
 from app.settings import FusemapSettings
 from drivers.base import DatasetSource
 from slam.evaluation import EvaluationError, ate, rpe
-from slam.experiment import MODES, make_prior, rig_of
-from slam.motion import MotionPrior
-from slam.pipeline import FrameOutcome, MappingPipeline, PipelineResult
+from slam.pipeline import FrameOutcome, PipelineResult
 from slam.trajectory_io import Trajectory, write_tum
 from slam.types import SlamError
-
-# fusion mode -> factory(source, settings) building the motion prior for that mode: vision alone,
-# wheel dead reckoning alone, the fusion filter, and the original thesis's per-axis filters.
-PriorFactory = Callable[[DatasetSource, FusemapSettings], MotionPrior]
-PRIORS: dict[str, PriorFactory] = {
-    mode: (
-        lambda source, settings, _m=mode: make_prior(
-            _m, rig_of(getattr(source, "root", ".")), R_camera_imu=getattr(source, "accelerometer_in_camera", None),
-            fusion_settings=settings.fusion,
-        )
-    )
-    for mode in MODES
-}
-
-
-AUTO = "auto"  # fused on a rig with wheel odometry, vision alone otherwise
-
-
-def resolve_fusion(fusion: str, source: DatasetSource) -> str:
-    """The mode ``auto`` stands for with this source: a recording whose ``calibration.yaml``
-    describes wheels is mapped with the fusion filter, anything else with vision alone."""
-    if fusion != AUTO:
-        return fusion
-    return "fused" if rig_of(getattr(source, "root", ".")) is not None else "visual"
 
 
 @dataclass(frozen=True)
@@ -90,18 +65,15 @@ def run_mapping(
     source: DatasetSource,
     out_dir: Path,
     settings: FusemapSettings,
-    fusion: str = "visual",
+    fusion: str = "auto",
     on_frame: Callable[[FrameOutcome], None] | None = None,
     write_mesh: bool = True,
     write_map: bool = True,
 ) -> MappingRun:
-    fusion = resolve_fusion(fusion, source)
-    if fusion not in PRIORS:
-        raise ValueError(f"unknown fusion mode {fusion!r}; choose one of {AUTO}, {', '.join(PRIORS)}")
+    run = build_run(source, settings, fusion)  # ValueError for an unknown mode, before any file is written
+    fusion, prior, pipeline = run.fusion, run.prior, run.pipeline
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.yaml").write_text(settings.to_yaml())
-    prior = PRIORS[fusion](source, settings)
-    pipeline = MappingPipeline.from_config(source.intrinsics, settings.engine(), prior)
     t_wall = time.perf_counter()
     try:
         result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)

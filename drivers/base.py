@@ -6,6 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
+from slam.rig import Rig
 from slam.trajectory_io import Trajectory
 from slam.types import CameraIntrinsics, ImuSample, RgbdFrame, WheelTicks
 
@@ -34,3 +35,6 @@ class DatasetSource(FrameSource, Protocol):
     def imu(self) -> list[ImuSample]: ...
 
     def wheel_ticks(self) -> list[WheelTicks]: ...
+
+    def rig(self) -> Rig:
+        """The sensors around the camera: wheel calibration and mounts (a hand-held camera: no wheels)."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from drivers import DriverError
 from drivers.images import read_colour, read_depth
+from slam.rig import HANDHELD, Rig
 from slam.trajectory_io import Trajectory
 from slam.types import CameraIntrinsics, ImuSample, RgbdFrame, WheelTicks
 
@@ -92,3 +93,6 @@ class ThreeDMatchSource:
 
     def wheel_ticks(self) -> list[WheelTicks]:
         return []
+
+    def rig(self) -> Rig:
+        return HANDHELD

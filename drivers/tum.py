@@ -19,6 +19,7 @@ import yaml
 
 from drivers import DriverError
 from drivers.images import read_colour, read_depth
+from slam.rig import Rig, rig_in_folder
 from slam.trajectory_io import Trajectory, TrajectoryFormatError, parse_stamp_ns, read_tum
 from slam.types import CameraIntrinsics, ImuSample, RgbdFrame, WheelTicks
 
@@ -234,6 +235,15 @@ class TumFolderSource:
         if (self.root / "imu.txt").is_file() or not (self.root / "accelerometer.txt").is_file():
             return None
         return np.diag([-1.0, -1.0, 1.0])
+
+    def rig(self) -> Rig:
+        """The wheeled rig of ``calibration.yaml`` (the simulator's), else a hand-held camera with
+        TUM's accelerometer mount when the folder has ``accelerometer.txt``."""
+        try:
+            wheeled = rig_in_folder(self.root)
+        except ValueError as e:
+            raise DriverError(str(e)) from e
+        return wheeled if wheeled is not None else Rig(R_camera_imu=self.accelerometer_in_camera)
 
     def wheel_ticks(self) -> list[WheelTicks]:
         """Cumulative wheel counts from wheel.txt (t left right)."""

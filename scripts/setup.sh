@@ -32,7 +32,7 @@ if [ ! -x .venv/bin/python ]; then "$PY" -m venv .venv; fi
 stamp=.venv/.fusemap-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/pip install -q --upgrade pip >/dev/null
-  .venv/bin/pip install -q -e '.[test]'
+  .venv/bin/pip install -q -e '.[test,ray]'
   touch "$stamp"
 fi
 .venv/bin/python -c "import open3d, slam, drivers, app" || { echo "setup: the environment does not import; see above" >&2; exit 1; }

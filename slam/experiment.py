@@ -10,7 +10,6 @@ Reading the data and running the engine is the caller's business (``app/commands
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,87 +17,8 @@ import numpy as np
 import numpy.typing as npt
 
 from slam.evaluation import ate, associate
-from slam.fusion import FusionConfig
-from slam.geometry import transform_or_identity
 from slam.measure import door_distance, door_in_map, length_error_pct
-from slam.motion import ConstantVelocityPrior, MotionPrior
-from slam.priors import FusedPrior, GravityAidedPrior, ThesisPrior, WheelPrior
 from slam.trajectory_io import Trajectory
-from slam.wheel_odometry import WheelCalibration
-
-MODES = ("visual", "wheel", "fused", "thesis")
-
-
-@dataclass(frozen=True)
-class Rig:
-    """What a user of the robot knows: nominal wheel calibration and sensor mounts."""
-
-    calibration: WheelCalibration
-    T_base_camera: npt.NDArray[np.float64]
-    T_base_imu: npt.NDArray[np.float64]
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "Rig":
-        import yaml
-
-        d = yaml.safe_load(Path(path).read_text()) or {}
-        return cls(
-            WheelCalibration.from_yaml(path),
-            np.asarray(d.get("T_base_camera", np.eye(4)), dtype=np.float64),
-            np.asarray(d.get("T_base_imu", np.eye(4)), dtype=np.float64),
-        )
-
-
-def rig_of(root: str | Path) -> Rig | None:
-    """The rig described by ``calibration.yaml`` in a recording folder, if it has a wheel section."""
-    p = Path(root) / "calibration.yaml"
-    if not p.is_file():
-        return None
-    import yaml
-
-    d = yaml.safe_load(p.read_text()) or {}
-    return Rig.from_yaml(p) if isinstance(d, dict) and "wheel" in d else None
-
-
-def make_prior(
-    mode: str,
-    rig: Rig | None,
-    T_world_camera0: npt.NDArray[np.float64] | None = None,
-    fusion_config: FusionConfig | None = None,
-    force_every: int = 2,
-    R_camera_imu: npt.NDArray[np.float64] | None = None,
-    fusion_settings: dict[str, Any] | None = None,
-) -> MotionPrior:
-    """The motion prior of one mode. Without a rig (hand-held camera), ``fused`` is vision levelled
-    by the accelerometer when its mount ``R_camera_imu`` is known, else vision alone.
-    ``fusion_settings``: ``FusionConfig`` fields for the fused mode (the settings' ``fusion`` section).
-    ``T_world_camera0``: the first camera pose; by default, on a rig, the base stands at the world's
-    origin on the floor (z up, so gravity and the floor plane are where the filter expects them),
-    and a hand-held camera starts at the identity."""
-    if T_world_camera0 is None and rig is not None:
-        T_world_camera0 = rig.T_base_camera
-    T0 = transform_or_identity(T_world_camera0)
-    if mode == "visual":
-        return ConstantVelocityPrior(T0)
-    if rig is None:
-        if mode != "fused":
-            raise ValueError(f"mode {mode!r} needs wheel odometry; this recording has none")
-        # No rig: no wheel odometry. The full filter's vision-only constant-velocity path loses
-        # hand-held fast rotations that the visual prior keeps, so a hand-held camera keeps the
-        # visual prediction and uses its accelerometer (when the mount is known) for tilt only.
-        if R_camera_imu is not None:
-            return GravityAidedPrior(R_camera_imu, T0)
-        return ConstantVelocityPrior(T0)
-    if mode == "wheel":
-        return WheelPrior(rig.calibration, rig.T_base_camera, T0)
-    if mode == "fused":
-        cfg = fusion_config or FusionConfig.from_dict(
-            {"wheel_noise_per_sqrt_m": rig.calibration.noise_per_sqrt_m, **(fusion_settings or {})}
-        )
-        return FusedPrior(rig.calibration, rig.T_base_camera, rig.T_base_imu, T0, cfg, visual_at_keyframes_only=True)
-    if mode == "thesis":
-        return ThesisPrior(rig.calibration, rig.T_base_camera, T0, force_every=force_every)
-    raise ValueError(f"unknown mode {mode!r}; choose one of {', '.join(MODES)}")
 
 
 def trajectory_length_m(traj: Trajectory) -> float:

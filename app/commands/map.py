@@ -9,7 +9,9 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from app.mapping_job import AUTO, PRIORS, run_mapping
+from app.mapping_job import run_mapping
+from app.runs import FUSION_CHOICES
+from slam.modes import AUTO
 from app.settings import SettingsError, load_settings
 from drivers import DriverError
 from drivers.registry import open_dataset
@@ -48,7 +50,7 @@ def map_command(
     tracking_scale: Annotated[Optional[float], typer.Option(help="tracking resolution factor (0.5 = half)")] = None,
     fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, optical-flow features (about 1.2x the default's fps)")] = False,
     fusion: Annotated[
-        str, typer.Option(help=f"use of external data: {AUTO} (fused when the recording has wheels) | {' | '.join(PRIORS)}")
+        str, typer.Option(help=f"use of external data: {AUTO} (fused when the recording has wheels) | {' | '.join(FUSION_CHOICES[1:])}")
     ] = AUTO,
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML settings file")] = None,
     max_frames: Annotated[int, typer.Option(help="stop after N frames (0 = all)")] = 0,

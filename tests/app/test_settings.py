@@ -40,7 +40,8 @@ def test_settings_round_trip_through_yaml(tmp_path):
 def test_fusion_section_reaches_the_filter_and_unknown_names_are_refused(tmp_path):
     import numpy as np
 
-    from slam.experiment import Rig, make_prior
+    from slam.modes import make_prior
+    from slam.rig import Rig
     from slam.types import InputError
     from slam.wheel_odometry import WheelCalibration
 

@@ -73,7 +73,7 @@ def test_fused_with_the_accelerometer_is_not_worse_than_visual_on_tum():
     from app.settings import load_settings
     from drivers.tum import TumFolderSource
     from slam.evaluation import ate
-    from slam.experiment import make_prior
+    from slam.modes import make_prior
     from slam.pipeline import MappingPipeline
     from slam.trajectory_io import Trajectory
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from slam.experiment import MODES, Rig, make_prior
+from slam.modes import MODES, make_prior
+from slam.rig import Rig
 from slam.geometry import make_T
 from slam.wheel_odometry import WheelCalibration
 
