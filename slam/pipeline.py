@@ -111,6 +111,7 @@ class MappingPipeline:
         self.last_result: PipelineResult | None = None
         self.anchors = BlockAnchors(tsdf.voxel_size_m * tsdf.block_resolution)
         self.anchor_stride = 4
+        self.last_stage_seconds: dict[str, float] = {}
 
     @classmethod
     def from_config(
@@ -145,6 +146,7 @@ class MappingPipeline:
         return d, c
 
     def process(self, frame: RgbdFrame) -> FrameOutcome:
+        t0 = time.perf_counter()
         f = self.camera.prepare(frame)
         depth, colour = self._images(f.depth, f.colour)
         if self.tracking_scale == 1.0:
@@ -153,6 +155,7 @@ class MappingPipeline:
             t_depth, t_colour = self._images(
                 *downsample(np.asarray(f.depth), np.asarray(f.colour), f.intrinsics, self.tracking_scale)
             )
+        t1 = time.perf_counter()
         guess = self.prior.predict(f.stamp_ns)
         if self.map.empty:
             result = TrackingResult(f.stamp_ns, guess, guess, 1.0, 0.0, np.zeros((6, 6)), "first")
@@ -166,13 +169,17 @@ class MappingPipeline:
             pts = surface_points(np.asarray(f.depth, dtype=np.float32) / np.float32(f.depth_scale), f.intrinsics, self.anchor_stride)
             if result.ok and result.status != "first":
                 result = replace(result, map_anchors=self.anchors.shares(in_world(pts, result.T_world_camera)))
+        t2 = time.perf_counter()
         T = self.prior.correct(result)
         if anchored:
             self.anchors.tag(in_world(pts, T), int(self.prior.keyframe_id))  # type: ignore[attr-defined]
         self.tracker.set_reference(T, f)
+        t3 = time.perf_counter()
         if self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
         self._count += 1
+        # seconds per stage of this frame: (1) prepare, (2-3) predict and track, (4) fuse, (5) integrate
+        self.last_stage_seconds = {"prepare": t1 - t0, "track": t2 - t1, "fuse": t3 - t2, "integrate": time.perf_counter() - t3}
         return FrameOutcome(frame.index if frame.index >= 0 else self._count - 1, f.stamp_ns, T, result)
 
     def run(
