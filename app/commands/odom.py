@@ -28,6 +28,27 @@ def _open(url: str) -> EncoderSource:
         raise typer.Exit(2) from err
 
 
+def _no_samples(source: EncoderSource, url: str, seconds: float) -> str | None:
+    """Why nothing was received, in one line, or None when samples arrived."""
+    st = source.parser.stats
+    if st.samples:
+        return None
+    link = source.link
+    if not any(e.kind in ("connected", "reconnected") for e in link.events):
+        return (
+            f"no samples: the link {url} was down the whole {seconds:.1f} s ({link.last_error or 'never connected'})"
+        )
+    if st.bad_lines:
+        return (
+            f"no samples: the link {url} was up but none of its {st.bad_lines} lines was a valid sample "
+            f"(last error: {st.last_error})"
+        )
+    return (
+        f"no samples: the link {url} was up but sent no encoder lines in {seconds:.1f} s; check that the board "
+        "is powered and runs fusemap encoder firmware (fusemap odom listen URL --every shows what arrives)"
+    )
+
+
 def _yaw(pose: PoseStamped) -> float:
     T = pose.T_frame_child
     return math.atan2(T[1, 0], T[0, 0])
@@ -86,6 +107,10 @@ def listen(
     typer.echo(f"{report.samples} samples in {report.seconds:.1f} s ({report.rate_hz:.1f} Hz); {source.parser.stats.summary()}")
     if source.parser.stats.last_error:
         typer.echo(f"last error: {source.parser.stats.last_error}")
+    why = _no_samples(source, url, report.seconds)
+    if why is not None:
+        typer.echo(f"error: {why}", err=True)
+        raise typer.Exit(1)
 
 
 @odom_app.command("record")
@@ -103,6 +128,10 @@ def record_command(
         raise typer.Exit(1) from err
     finally:
         source.close()
+    why = _no_samples(source, url, report.seconds)
+    if why is not None:
+        typer.echo(f"error: {why}; {out} holds only the header", err=True)
+        raise typer.Exit(1)
     typer.echo(
         f"wrote {report.samples} samples to {out} in {report.seconds:.1f} s ({report.rate_hz:.1f} Hz); "
         f"{source.parser.stats.summary()}; {len(source.gaps)} link gaps"
