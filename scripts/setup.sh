@@ -5,6 +5,43 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
+# --- apt lock wait: another package manager (unattended-upgrades on a fresh Ubuntu, apt in another
+# terminal) holds dpkg's and apt's locks while it runs; wait for it with a timeout instead of failing.
+APT_LOCKS=${FUSEMAP_APT_LOCKS:-/var/lib/dpkg/lock-frontend /var/lib/dpkg/lock /var/lib/apt/lists/lock /var/cache/apt/archives/lock}
+APT_LOCK_TIMEOUT=${FUSEMAP_APT_LOCK_TIMEOUT:-600}
+apt_lock_holder() {  # prints "PID (NAME) on LOCKFILE" for a holder of one of APT_LOCKS; status 1 when none
+  local f dev ino mm pid
+  for f in $APT_LOCKS; do
+    [ -e "$f" ] || continue
+    read -r dev ino < <(stat -L -c '%d %i' "$f") || continue
+    mm=$(printf '%02x:%02x' $(((dev >> 8) & 0xfff)) $(((dev & 0xff) | ((dev >> 12) & 0xfff00))))
+    # /proc/locks lists fcntl (dpkg, apt) and flock locks alike: "... PID MAJ:MIN:INODE START END"
+    pid=$(awk -v want="$mm:$ino" '{ for (i = 2; i <= NF; i++) if ($i == want) { print $(i - 1); exit } }' /proc/locks 2>/dev/null)
+    if [ -n "$pid" ]; then echo "$pid ($(cat "/proc/$pid/comm" 2>/dev/null || echo unknown)) on $f"; return 0; fi
+  done
+  return 1
+}
+wait_for_apt_lock() {
+  local waited=0 holder
+  while holder=$(apt_lock_holder); do
+    if [ "$waited" -ge "$APT_LOCK_TIMEOUT" ]; then
+      echo "setup: gave up after ${APT_LOCK_TIMEOUT} s: process $holder still holds the package lock; let it finish" \
+        "(or stop it), then run scripts/setup.sh again; FUSEMAP_APT_LOCK_TIMEOUT=SECONDS waits longer" >&2
+      return 1
+    fi
+    if [ "$waited" = 0 ]; then
+      echo "setup: another package manager, process $holder, holds the package lock; waiting up to ${APT_LOCK_TIMEOUT} s..." >&2
+    elif [ $((waited % 30)) = 0 ]; then
+      echo "setup: still waiting for process $holder (${waited} s)" >&2
+    fi
+    sleep 1
+    waited=$((waited + 1))
+  done
+  if [ "$waited" -gt 0 ]; then echo "setup: the package lock was released after ${waited} s" >&2; fi
+  return 0
+}
+# --- end apt lock wait
+
 # Open3D needs libusb, libGL and libgomp; the firmware build needs the ARM toolchain; QEMU runs it.
 PKGS=(libusb-1.0-0 libgl1 libgomp1 cmake gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
 missing=()
@@ -15,8 +52,11 @@ if [ ${#missing[@]} -gt 0 ]; then
     echo "setup: please install these Debian packages as root: ${missing[*]}" >&2
   else
     echo "setup: installing ${missing[*]}"
-    $SUDO apt-get update -qq || true
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+    wait_for_apt_lock || exit 1
+    # apt's own wait covers a lock taken between our check and its start
+    $SUDO apt-get -o DPkg::Lock::Timeout="$APT_LOCK_TIMEOUT" update -qq || true
+    wait_for_apt_lock || exit 1
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get -o DPkg::Lock::Timeout="$APT_LOCK_TIMEOUT" install -y -qq "${missing[@]}" >/dev/null
   fi
 fi
 
