@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,6 +99,8 @@ class TsdfMap:
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
         self._ray_cache: dict = {}  # per intrinsics (and device): each pixel's ray, for the ray-cast refinement
+        # called with the (K, 3) block coordinates each integration wrote (slam.map_delta tracks changes)
+        self.block_listeners: list[Callable[[o3c.Tensor], None]] = []
 
     @classmethod
     def from_config(cls, cfg: MappingConfig, device: str = "CPU:0") -> "TsdfMap":
@@ -151,6 +154,8 @@ class TsdfMap:
             ) from e
         self._frustum_blocks = frustum
         self.frames_integrated += 1
+        for listener in self.block_listeners:
+            listener(blocks)
         n = self.grid.hashmap().size()
         if n > self.max_blocks:
             raise MapError(
