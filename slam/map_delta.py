@@ -5,7 +5,8 @@ points); it replaces the blocks integration touched. ``MapChangeTracker`` listen
 ``TsdfMap.integrate`` (``TsdfMap.block_listeners``: the (K, 3) block coordinates each frame
 wrote) and, when asked, samples the TSDF's zero crossing in those blocks only:
 
-  1. take the block keys written since the last ``delta()`` (deduplicated);
+  1. take the block keys written since the last ``delta()`` (deduplicated), and the blocks just
+     before them in x, y or z (their crossings with a written block moved too);
   2. copy those blocks and their positive neighbours (a crossing between a block's last voxel
      and the next block's first is found from both) into a small voxel-block grid;
   3. extract that grid's surface points (positions, normals, colours) with Open3D;
@@ -133,7 +134,11 @@ class MapChangeTracker:
         if not dirty:
             return None
         t0 = time.perf_counter()
-        changed = np.unique(np.concatenate(dirty))
+        written = unpack_keys(np.unique(np.concatenate(dirty))).astype(np.int64)
+        # a block's crossings read its positive neighbours: the blocks just before a written one changed too
+        around = np.unique(pack_keys((written[:, None, :] - _POSITIVE_NEIGHBOURS[None]).reshape(-1, 3)))
+        _, found = self.tsdf.grid.hashmap().find(o3c.Tensor(unpack_keys(around), dtype=o3c.int32, device=self.tsdf.device))
+        changed = np.union1d(pack_keys(written), around[found.cpu().numpy().astype(bool)])
         self._seq += 1
         return self._extract(changed, self._seq, t0, full=False)
 
@@ -177,9 +182,13 @@ class MapChangeTracker:
         pos_c = np.minimum(pos, max(len(changed) - 1, 0))
         keep = (pos < len(changed)) & (changed[pos_c] == block) if len(changed) else np.zeros(len(P), bool)
         if self.point_stride > 1 and len(P):
+            # one point per cell, the same whichever extraction found it: the lowest in (x, y, z)
             cell = pack_keys(np.floor_divide(vox, self.point_stride))
+            order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], cell))
+            lead = np.ones(len(order), bool)
+            lead[1:] = cell[order][1:] != cell[order][:-1]
             first = np.zeros(len(P), bool)
-            first[np.unique(cell, return_index=True)[1]] = True
+            first[order[lead]] = True
             keep &= first
         P, C, N, pos = P[keep], C[keep], N[keep], pos[keep]
         order = np.argsort(pos, kind="stable")
