@@ -34,6 +34,17 @@ def _read_matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:
     return m
 
 
+def sequence_folder(root: Path) -> Path:
+    """``root`` when it holds frames; for a scene folder (camera-intrinsics.txt beside seq-NN/ folders)
+    holding a single sequence, that sequence."""
+    if any(root.glob("frame-*.color.*")):
+        return root
+    seqs = sorted(d for d in root.glob("seq-*") if d.is_dir() and any(d.glob("frame-*.color.*")))
+    if len(seqs) > 1:
+        raise DriverError(f"{root} holds {len(seqs)} sequences ({', '.join(d.name for d in seqs)}); give one of them")
+    return seqs[0] if seqs else root
+
+
 @dataclass
 class ThreeDMatchSource:
     root: Path
@@ -45,7 +56,7 @@ class ThreeDMatchSource:
 
     @classmethod
     def open(cls, root: str | Path, intrinsics: CameraIntrinsics | None = None) -> "ThreeDMatchSource":
-        root = Path(root)
+        root = sequence_folder(Path(root))
         frames = sorted(
             (int(m.group(1)), p) for p in root.glob("frame-*.color.*") if (m := _FRAME.search(p.name))
         )
