@@ -266,7 +266,7 @@ class LiveViewer:
     # -- GUI ---------------------------------------------------------------------------------
     def _build_gui(self, point_size: float, follow: bool) -> None:
         gui = self.server.gui
-        gui.configure_theme(control_layout="collapsible", show_share_button=False, brand_color=(30, 170, 70))
+        gui.configure_theme(show_share_button=False, brand_color=(30, 170, 70))
         gui.set_panel_label("fusemap")
         self.server.scene.set_up_direction("+z")
         self.gui_picker = gui.add_dropdown("Session", ["(none)"], initial_value="(none)", visible=False)
