@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
-from app.runs import build_run
+from app.runs import Run, build_run
 from app.settings import FusemapSettings
 from drivers.base import DatasetSource
 from slam.evaluation import EvaluationError, ate, rpe
@@ -79,13 +79,36 @@ def run_mapping(
         result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)
     except SlamError as e:
         # keep what was mapped before the failure: its trajectory and a summary saying why it stopped
-        done = pipeline.last_result or PipelineResult()
-        if done.frames:
-            write_tum(out_dir / "trajectory.tum", trajectory_of(done))
-        (out_dir / "summary.json").write_text(json.dumps(
-            {"fusion": fusion, "frames": done.frames, "lost_frames": done.lost_frames, "error": str(e),
-             "files": {"trajectory": "trajectory.tum"} if done.frames else {}}, indent=2))
+        write_failure(out_dir, fusion, pipeline.last_result or PipelineResult(), str(e))
         raise
+    return write_results(run, result, out_dir, source_name=str(getattr(source, "root", source.name)),
+                         groundtruth=source.groundtruth(), wall_seconds=time.perf_counter() - t_wall,
+                         write_mesh=write_mesh, write_map=write_map)
+
+
+def write_failure(out_dir: Path, fusion: str, done: PipelineResult, error: str) -> None:
+    """What a run that stopped half-way keeps: its trajectory and a summary saying why."""
+    if done.frames:
+        write_tum(out_dir / "trajectory.tum", trajectory_of(done))
+    (out_dir / "summary.json").write_text(json.dumps(
+        {"fusion": fusion, "frames": done.frames, "lost_frames": done.lost_frames, "error": error,
+         "files": {"trajectory": "trajectory.tum"} if done.frames else {}}, indent=2))
+
+
+def write_results(
+    run: Run,
+    result: PipelineResult,
+    out_dir: Path,
+    source_name: str,
+    groundtruth: Trajectory | None,
+    wall_seconds: float,
+    write_mesh: bool = True,
+    write_map: bool = True,
+    extra: dict[str, Any] | None = None,
+) -> MappingRun:
+    """The files of a finished run: trajectories, mesh, map and ``summary.json`` (with ATE/RPE
+    when there is ground truth). ``fusemap map`` and the service's sessions both end here."""
+    fusion, prior, pipeline, settings = run.fusion, run.prior, run.pipeline, run.settings
     est = trajectory_of(result)
     write_tum(out_dir / "trajectory.tum", est)
     write_tum(out_dir / f"trajectory_{fusion}.tum", est)  # the same poses, named by mode for side-by-side runs
@@ -98,7 +121,7 @@ def run_mapping(
         pipeline.map.save(out_dir / "map.npz")
         files["map"] = "map.npz"
     summary: dict[str, Any] = {
-        "source": str(getattr(source, "root", source.name)),
+        "source": source_name,
         "fusion": fusion,
         "frames": result.frames,
         "seconds": round(result.seconds, 3),
@@ -108,13 +131,17 @@ def run_mapping(
         "degenerate_frames": result.degenerate_frames,
         "mean_fitness": float(np.mean([o.tracking.fitness for o in result.outcomes])) if result.outcomes else 0.0,
         "peak_rss_mb": round(peak_rss_mb(), 1),
-        "wall_seconds": round(time.perf_counter() - t_wall, 3),
+        "wall_seconds": round(wall_seconds, 3),
         "device": settings.device,
         "settings": settings.model_dump(mode="json", exclude={"service"}),
         "files": files,
     }
     if hasattr(prior, "stats"):
         summary["prior"] = json.loads(json.dumps(prior.stats(), default=float))
-    summary.update(evaluate(source.groundtruth(), est))
+    loop = getattr(pipeline, "loop", None)  # loop closures: accepted, rejected, each with its frames and residual
+    summary["loop_closures"] = loop.summary() if loop is not None else {"enabled": False, "accepted": 0}
+    if extra:
+        summary.update(extra)
+    summary.update(evaluate(groundtruth, est))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return MappingRun(result, est, summary, out_dir)

@@ -13,7 +13,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from slam.config import CameraConfig, EngineConfig, MappingConfig, TrackingConfig
+from slam.config import CameraConfig, EngineConfig, LoopClosureConfig, MappingConfig, TrackingConfig
 
 
 class SettingsError(ValueError):
@@ -21,9 +21,24 @@ class SettingsError(ValueError):
 
 
 class ServiceConfig(BaseModel):
+    """``fusemap serve``: where it listens and what it allows (flags and FUSEMAP_DATA_DIR /
+    FUSEMAP_TOKEN take precedence)."""
+
     model_config = ConfigDict(extra="forbid")
-    host: str = "0.0.0.0"
-    port: int = Field(8080, ge=1, le=65535)
+    host: str = "127.0.0.1"  # loopback unless asked: the API drives a robot
+    port: int = Field(8000, ge=1, le=65535)
+    viewer_port: int = Field(8080, ge=1, le=65535)
+    data_dir: str = "fusemap-data"
+    max_running: int = Field(0, ge=0, le=64, description="sessions mapping at once; 0 = one per two CPU cores")
+    max_sessions: int = Field(16, ge=1, le=1000, description="sessions queued or running at once (429 beyond)")
+    max_upload_mb: float = Field(2048.0, gt=0, description="largest upload accepted (413 beyond)")
+    max_uploads_at_once: int = Field(2, ge=1, le=64, description="uploads being received at once (503 beyond)")
+    max_ws_message_mb: float = Field(16.0, gt=0, description="largest ingest WebSocket message (closed with 1009 beyond)")
+    cors_origins: list[str] = []  # CORS is off unless origins are named
+    max_drive_speed_m_s: float = Field(0.6, gt=0, le=5.0)
+    max_drive_turn_rad_s: float = Field(1.2, gt=0, le=10.0)
+    viewer: bool = True  # the live 3D view (viser) on viewer_port
+    record_mcap: bool = True  # live sessions record what they receive and compute to recording.mcap
 
 
 class FusemapSettings(BaseSettings):
@@ -33,13 +48,15 @@ class FusemapSettings(BaseSettings):
     camera: CameraConfig = CameraConfig()
     tracking: TrackingConfig = TrackingConfig()
     mapping: MappingConfig = MappingConfig()
+    loop_closure: LoopClosureConfig = LoopClosureConfig()
     # settings of the fusion filter (``--fusion fused`` with a wheeled rig), by the names of
     # ``slam.fusion.FusionConfig``; unknown names are refused when the filter is built
     fusion: dict[str, Any] = {}
     service: ServiceConfig = ServiceConfig()
 
     def engine(self) -> EngineConfig:
-        return EngineConfig(device=self.device, camera=self.camera, tracking=self.tracking, mapping=self.mapping)
+        return EngineConfig(device=self.device, camera=self.camera, tracking=self.tracking, mapping=self.mapping,
+                            loop_closure=self.loop_closure)
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)

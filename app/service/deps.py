@@ -1,0 +1,46 @@
+"""Dependencies of the routes: the service state, the session manager, the token check."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Query, Request, WebSocket
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from app.service.security import token_matches
+from app.service.state import ServiceState
+from app.sessions.manager import SessionManager
+
+bearer = HTTPBearer(auto_error=False, description="the service token (printed at start, or FUSEMAP_TOKEN)")
+
+
+def get_service(request: Request) -> ServiceState:
+    return request.app.state.service
+
+
+def get_manager(request: Request) -> SessionManager:
+    return request.app.state.service.manager
+
+
+def require_token(
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+    token: Annotated[str | None, Query(description="the token, for clients that cannot set a header (EventSource, links)")] = None,
+) -> None:
+    expected = request.app.state.service.config.token
+    offered = credentials.credentials if credentials is not None else None
+    if token_matches(expected, offered) or token_matches(expected, token):
+        return
+    raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer <token>' (the token the service printed)",
+                        headers={"WWW-Authenticate": "Bearer"})
+
+
+def websocket_authorised(ws: WebSocket) -> bool:
+    expected = ws.app.state.service.config.token
+    header = ws.headers.get("authorization", "")
+    offered = header[7:].strip() if header.lower().startswith("bearer ") else None
+    return token_matches(expected, offered) or token_matches(expected, ws.query_params.get("token"))
+
+
+Service = Annotated[ServiceState, Depends(get_service)]
+Manager = Annotated[SessionManager, Depends(get_manager)]

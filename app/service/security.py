@@ -1,0 +1,36 @@
+"""The service's bearer token: given (``FUSEMAP_TOKEN``) or made once and kept in the data dir (0600)."""
+
+from __future__ import annotations
+
+import hmac
+import os
+import secrets
+from pathlib import Path
+
+TOKEN_FILE = "token"
+
+
+def load_or_create_token(data_dir: Path, given: str | None) -> tuple[str, bool]:
+    """(token, made_now). A given token is used as is; otherwise the data dir's, else a new one."""
+    if given:
+        return given, False
+    path = data_dir / TOKEN_FILE
+    if path.is_file():
+        token = path.read_text().strip()
+        if token:
+            os.chmod(path, 0o600)
+            return token, False
+    token = secrets.token_urlsafe(24)
+    data_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(token + "\n")
+    os.chmod(path, 0o600)
+    return token, True
+
+
+def token_matches(expected: str, offered: str | None) -> bool:
+    """Constant-time comparison (no timing hint of how much of a guess was right)."""
+    if not offered:
+        return False
+    return hmac.compare_digest(expected.encode("utf-8"), offered.encode("utf-8", "surrogateescape"))

@@ -1,0 +1,210 @@
+"""The sessions of one service: created, queued, run, stopped, deleted, and found again after a restart.
+
+At most ``max_running`` sessions map at once (the CPU is shared: one per two cores by default);
+the rest wait ``queued`` and start in order as running ones end.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from app.sessions.ingest import IngestChannel
+from app.sessions.model import SessionError, SessionInfo, SessionKind, SessionLimit, SessionNotFound, SessionState
+from app.sessions.session import Observers, Session
+from app.sessions.sources import SessionSource, open_recording, open_session_source
+from app.sessions.store import SessionsFolder, SessionStore
+from app.settings import FusemapSettings
+
+log = logging.getLogger("fusemap.sessions")
+
+
+def default_max_running() -> int:
+    return max(1, (os.cpu_count() or 2) // 2)
+
+
+class StoredSession:
+    """A session of an earlier run of the service: its folder, nothing running."""
+
+    def __init__(self, info: SessionInfo, store: SessionStore) -> None:
+        self.info = info
+        self.store = store
+        self.run = None
+        self.source = None
+        self.ingest = None
+
+    def snapshot(self) -> SessionInfo:
+        return self.info
+
+    def pose(self):  # noqa: ANN201
+        return None
+
+    def trajectory(self, which: str):  # noqa: ANN201
+        return None
+
+
+class SessionManager:
+    def __init__(
+        self, data_dir: Path, settings: FusemapSettings, max_running: int | None = None, max_sessions: int = 100,
+        observers: Callable[[SessionInfo], Observers] | None = None,
+    ) -> None:
+        self.data_dir = data_dir
+        self.settings = settings
+        self.max_running = max_running or default_max_running()
+        self.max_sessions = max_sessions
+        self.folder = SessionsFolder(data_dir)
+        self._observers = observers or (lambda info: Observers())
+        self._lock = threading.RLock()
+        self._sessions: dict[str, Session | StoredSession] = {}
+        self._queue: list[Session] = []
+        for info, store in self.folder.recover():
+            self._sessions[info.id] = StoredSession(info, store)
+        self._closed = False
+
+    # -- creating -------------------------------------------------------------------------------
+    def _new_id(self) -> str:
+        while True:
+            sid = secrets.token_hex(6)
+            if sid not in self._sessions:
+                return sid
+
+    def create(
+        self, source: str, fusion: str = "auto", name: str = "", settings: dict[str, Any] | None = None,
+        drive: bool = False, kind: SessionKind | None = None, open_source: Callable[[], SessionSource] | None = None,
+    ) -> Session:
+        """A new session over ``source``; checked now (a bad URL or path fails here, not later)."""
+        with self._lock:
+            active = sum(1 for s in self._sessions.values() if isinstance(s, Session) and s.info.state.active)
+            if active >= self.max_sessions:
+                raise SessionLimit(f"{active} sessions are queued or running (limit {self.max_sessions}); stop one first")
+        self._check_fusion(fusion)
+        self._check_settings(settings)
+        ingest = IngestChannel() if source.strip() == "ingest" or "camera=ingest" in source or (
+            source.startswith(("tcp://", "serial://")) and "camera=" not in source) else None
+        if open_source is None:
+            src = open_session_source(source, self.data_dir, drive=drive, ingest_channel=ingest)
+            open_source = lambda: src  # noqa: E731 - opened now so that a bad source is refused at once
+            kind = kind or src.kind
+        sid = self._new_id()
+        info = SessionInfo(sid, source, kind or SessionKind.recording, name=name or source, fusion=fusion,
+                           settings=settings or {}, drive=drive or "drive=1" in source)
+        store = self.folder.store(sid)
+        store.create(info)
+        session = Session(info, store, self.settings, open_source, self._observers(info))
+        session.ingest = ingest
+        with self._lock:
+            self._sessions[sid] = session
+            self._queue.append(session)
+        log.info("session %s created: %s (%s)", sid, source, info.kind.value)
+        self._schedule()
+        return session
+
+    def create_upload(self, folder: Path, display: str, fusion: str = "auto", settings: dict[str, Any] | None = None) -> Session:
+        """A session mapping an uploaded recording (``folder`` under the data dir's uploads/, removed
+        with the session); ``SessionError`` when it is not a recording fusemap reads."""
+        src = open_recording(folder, SessionKind.upload)
+        s = self.create(str(folder), fusion, display, settings, kind=SessionKind.upload, open_source=lambda: src)
+        uploads = (self.data_dir / "uploads").resolve()
+        if folder.resolve().is_relative_to(uploads):
+            s.info.upload_dir = str(uploads / folder.resolve().relative_to(uploads).parts[0])
+        s.store.save_info(s.info)
+        return s
+
+    def _check_fusion(self, fusion: str) -> None:
+        from app.runs import FUSION_CHOICES
+
+        if fusion not in FUSION_CHOICES:
+            raise SessionError(f"unknown fusion mode {fusion!r}; choose one of {', '.join(FUSION_CHOICES)}")
+
+    def _check_settings(self, settings: dict[str, Any] | None) -> None:
+        if not settings:
+            return
+        from app.settings import SettingsError, load_settings
+
+        try:
+            load_settings(None, settings)
+        except SettingsError as e:
+            raise SessionError(str(e).splitlines()[0]) from e
+
+    # -- running ---------------------------------------------------------------------------------
+    def _schedule(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            running = sum(1 for s in self._sessions.values() if isinstance(s, Session) and s.info.state == SessionState.running)
+            while self._queue and running < self.max_running:
+                s = self._queue.pop(0)
+                if s.info.state != SessionState.queued:
+                    continue
+                s.info.state = SessionState.running
+                threading.Thread(target=self._run, args=(s,), name=f"run-{s.info.id}", daemon=True).start()
+                running += 1
+
+    def _run(self, s: Session) -> None:
+        s.start()
+        s.finished.wait()
+        self._schedule()
+
+    # -- reading ---------------------------------------------------------------------------------
+    def get(self, sid: str) -> Session | StoredSession:
+        with self._lock:
+            s = self._sessions.get(sid)
+        if s is None:
+            raise SessionNotFound(f"no session {sid!r}; GET /api/v1/sessions lists them")
+        return s
+
+    def list(self) -> list[Session | StoredSession]:
+        with self._lock:
+            return sorted(self._sessions.values(), key=lambda s: s.info.created_at)
+
+    def running(self) -> list[Session]:
+        return [s for s in self.list() if isinstance(s, Session) and s.info.state == SessionState.running]
+
+    # -- ending ----------------------------------------------------------------------------------
+    def stop(self, sid: str, wait_s: float = 0.0) -> Session | StoredSession:
+        s = self.get(sid)
+        if isinstance(s, Session):
+            with self._lock:
+                if s.info.state == SessionState.queued:
+                    if s in self._queue:
+                        self._queue.remove(s)
+                    s._set(state=SessionState.stopped)
+                    s.finished.set()
+                    return s
+            s.request_stop()
+            if wait_s:
+                s.finished.wait(wait_s)
+        return s
+
+    def delete(self, sid: str) -> None:
+        s = self.get(sid)
+        if isinstance(s, Session) and s.info.state.active:
+            self.stop(sid)
+            s.finished.wait(30)
+        with self._lock:
+            self._sessions.pop(sid, None)
+        s.store.remove()
+        up = getattr(s.info, "upload_dir", None)
+        if up and Path(up).resolve().is_relative_to((self.data_dir / "uploads").resolve()):
+            import shutil
+
+            shutil.rmtree(Path(up), ignore_errors=True)
+        log.info("session %s deleted", sid)
+
+    def close(self, wait_s: float = 10.0) -> None:
+        """Stop every session (the service is shutting down): each keeps what it mapped."""
+        with self._lock:
+            self._closed = True
+            live = [s for s in self._sessions.values() if isinstance(s, Session) and s.info.state.active]
+        for s in live:
+            if s.info.state == SessionState.queued:
+                s._set(state=SessionState.stopped)
+                continue
+            s.request_stop()
+        for s in live:
+            s.finished.wait(wait_s)
