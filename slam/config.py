@@ -103,8 +103,42 @@ class MappingConfig(_Section):
     mesh_weight_threshold: float = Field(3.0, ge=0)
 
 
+class LoopClosureConfig(_Section):
+    """Global consistency: keyframes, place recognition, a pose graph and submaps that follow it."""
+
+    enabled: bool = Field(False, description="detect loops, optimise the pose graph and move submaps with it")
+    backend: Literal["open3d", "gtsam"] = Field("open3d", description="pose-graph optimiser (see docs/GLOBAL.md)")
+    keyframe_distance_m: float = Field(0.25, gt=0, description="a new keyframe after this much camera travel")
+    keyframe_angle_deg: float = Field(12.0, gt=0, description="... or this much rotation")
+    keyframe_frames: int = Field(20, ge=1, description="... or this many frames")
+    keyframe_overlap: float = Field(0.6, ge=0, le=1, description="... or when less than this share of the last keyframe's points is in view")
+    submap_keyframes: int = Field(10, ge=2, description="keyframes per submap (one voxel-block grid each)")
+    seed_frames: int = Field(6, ge=1, description="recent frames integrated into a new submap so tracking has a model at once")
+    min_separation_frames: int = Field(150, ge=1, description="loop candidates are at least this many frames older")
+    search_radius_m: float = Field(2.5, gt=0, description="candidates within this distance of the keyframe's current estimate")
+    search_radius_per_m: float = Field(0.05, ge=0, description="... plus this much per metre travelled since the candidate (drift)")
+    max_view_angle_deg: float = Field(60.0, gt=0, le=180, description="candidates looking within this angle")
+    candidates: int = Field(3, ge=1, description="candidates verified per keyframe, best appearance first")
+    min_inliers: int = Field(30, ge=6, description="3D-3D feature RANSAC inliers a candidate needs")
+    ransac_m: float = Field(0.04, gt=0, description="3D-3D RANSAC inlier distance")
+    icp_distance_m: float = Field(0.05, gt=0, description="dense ICP refinement's correspondence distance")
+    min_icp_fitness: float = Field(0.4, ge=0, le=1, description="share of points ICP must match")
+    max_icp_rmse_m: float = Field(0.02, gt=0)
+    max_correction_m: float = Field(1.0, gt=0, description="a loop implying more drift than this (plus 10 % of travel) is refused")
+    max_residual_m: float = Field(0.05, gt=0, description="after optimisation, a loop edge further off than this is rejected")
+    max_residual_deg: float = Field(2.0, gt=0)
+    confirm_keyframes: int = Field(3, ge=1, description="a loop match waits this many keyframes for a second, consistent one")
+    confirm_m: float = Field(0.1, gt=0, description="two matches confirm each other when their corrections differ less than this")
+    confirm_deg: float = Field(2.0, gt=0)
+    relocalize: bool = Field(True, description="when tracking is lost and no odometry bridges it, match keyframes and resume in the map")
+    memory_budget_mb: float = Field(
+        0.0, ge=0, description="voxel memory kept in RAM (0 = unbounded); the submaps furthest away go to disk beyond it"
+    )
+
+
 class EngineConfig(_Section):
     device: str = Field("CPU:0", description="Open3D device, CPU:0 or CUDA:0")
     camera: CameraConfig = CameraConfig()
     tracking: TrackingConfig = TrackingConfig()
     mapping: MappingConfig = MappingConfig()
+    loop_closure: LoopClosureConfig = LoopClosureConfig()

@@ -23,6 +23,7 @@ import open3d.core as o3c
 
 from slam.camera import CameraModel
 from slam.config import EngineConfig
+from slam.loop_closure import LoopCloser, LoopClosure
 from slam.anchors import BlockAnchors, in_world, surface_points
 from slam.mapping import TsdfMap
 from slam.motion import ConstantVelocityPrior, MotionPrior
@@ -37,6 +38,7 @@ class FrameOutcome:
     stamp_ns: int
     T_world_camera: npt.NDArray[np.float64]  # the pose the frame was integrated with
     tracking: TrackingResult
+    loop_closure: LoopClosure | None = None  # a loop closed (or relocalization made) at this frame
 
 
 @dataclass
@@ -96,6 +98,7 @@ class MappingPipeline:
         tracking_scale: float = 1.0,
         integrate_every: int = 1,
         device: str = "CPU:0",
+        loop_closer: LoopCloser | None = None,
     ) -> None:
         self.camera = camera
         self.tracker = tracker
@@ -111,6 +114,11 @@ class MappingPipeline:
         self.last_result: PipelineResult | None = None
         self.anchors = BlockAnchors(tsdf.voxel_size_m * tsdf.block_resolution)
         self.anchor_stride = 4
+        # global consistency (``slam.loop_closure``): the map becomes its submaps' facade, poses
+        # are tracked in the odometry frame and reported in the world
+        self.loop = loop_closer
+        if loop_closer is not None:
+            self.map = loop_closer.map  # type: ignore[assignment]
         self.last_stage_seconds: dict[str, float] = {}
 
     @classmethod
@@ -125,7 +133,16 @@ class MappingPipeline:
             cfg.tracking.scale,
             cfg.mapping.integrate_every,
             cfg.device,
+            LoopCloser.from_config(
+                cfg.loop_closure, lambda: TsdfMap.from_config(cfg.mapping, cfg.device), cfg.tracking.feature_count,
+                cfg.mapping.mesh_weight_threshold,
+            ) if cfg.loop_closure.enabled else None,
         )
+
+    @property
+    def loop_closures(self) -> list[LoopClosure]:
+        """Every geometrically verified loop candidate so far, accepted or not, and each relocalization."""
+        return list(self.loop.closures) if self.loop is not None else []
 
     # -- external data, forwarded to the prior ------------------------------------------------
     def add_wheel_ticks(self, ticks: WheelTicks) -> None:
@@ -170,17 +187,34 @@ class MappingPipeline:
             if result.ok and result.status != "first":
                 result = replace(result, map_anchors=self.anchors.shares(in_world(pts, result.T_world_camera)))
         t2 = time.perf_counter()
+        index = frame.index if frame.index >= 0 else self._count
+        relocalized = False
+        if self.loop is not None and result.status == "lost" and self.loop.cfg.relocalize and isinstance(self.prior, ConstantVelocityPrior):
+            # no odometry bridges the loss: find the frame among the keyframes, resume from there
+            T_found = self.loop.relocalize(index, f)
+            if T_found is not None:
+                self.prior = ConstantVelocityPrior(T_found)
+                self.prior.predict(f.stamp_ns)
+                result = replace(result, T_world_camera=T_found, T_initial_guess=T_found)
+                relocalized = True
         T = self.prior.correct(result)
         if anchored:
             self.anchors.tag(in_world(pts, T), int(self.prior.keyframe_id))  # type: ignore[attr-defined]
         self.tracker.set_reference(T, f)
         t3 = time.perf_counter()
-        if self._count % self.integrate_every == 0 or self.map.empty:
+        closed = None
+        if self.loop is not None and result.status == "lost" and not relocalized:
+            pass  # with a global map a lost frame is not integrated at a guess
+        elif self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
+        if self.loop is not None:
+            if result.status != "lost" or relocalized:
+                closed = self.loop.after_integration(index, f, depth, colour, T)
+            T = self.loop.world_pose(T)
         self._count += 1
         # seconds per stage of this frame: (1) prepare, (2-3) predict and track, (4) fuse, (5) integrate
         self.last_stage_seconds = {"prepare": t1 - t0, "track": t2 - t1, "fuse": t3 - t2, "integrate": time.perf_counter() - t3}
-        return FrameOutcome(frame.index if frame.index >= 0 else self._count - 1, f.stamp_ns, T, result)
+        return FrameOutcome(index, f.stamp_ns, T, result, closed)
 
     def run(
         self,
@@ -207,8 +241,17 @@ class MappingPipeline:
             result.outcomes.append(outcome)
             if on_frame is not None:
                 on_frame(outcome)
+        if self.loop is not None:
+            result.outcomes = self.corrected(result.outcomes)
         result.seconds = time.perf_counter() - t0
         return result
+
+    def corrected(self, outcomes: Sequence[FrameOutcome]) -> list[FrameOutcome]:
+        """The outcomes with the poses the pose graph now gives their frames (unchanged without loop closure)."""
+        if self.loop is None:
+            return list(outcomes)
+        poses = self.loop.corrected_pose_by_frame()
+        return [replace(o, T_world_camera=poses[o.index]) if o.index in poses else o for o in outcomes]
 
     def _deliver(self, sample: WheelTicks | ImuSample | PoseStamped) -> None:
         if isinstance(sample, WheelTicks):

@@ -55,11 +55,17 @@ def map_command(
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML settings file")] = None,
     max_frames: Annotated[int, typer.Option(help="stop after N frames (0 = all)")] = 0,
     no_mesh: Annotated[bool, typer.Option("--no-mesh", help="skip mesh extraction")] = False,
+    loop_closure: Annotated[
+        Optional[bool], typer.Option("--loop-closure/--no-loop-closure", help="close loops on a pose graph of submaps (default: the settings' loop_closure.enabled)")
+    ] = None,
 ) -> None:
     """Map a recorded RGB-D sequence; writes trajectory.tum, mesh.ply, map.npz, config.yaml, summary.json."""
     console = Console(stderr=True)
     try:
-        settings = load_settings(config, _overrides(device, method, voxel_size, tracking_scale, fast))
+        overrides = _overrides(device, method, voxel_size, tracking_scale, fast)
+        if loop_closure is not None:
+            overrides["loop_closure"] = {"enabled": loop_closure}
+        settings = load_settings(config, overrides)
         kwargs = {"max_frames": max_frames} if max_frames else {}
         dataset = open_dataset(source, **kwargs)
         with Progress(
