@@ -140,8 +140,6 @@ def write_results(
         summary["prior"] = json.loads(json.dumps(prior.stats(), default=float))
     loop = getattr(pipeline, "loop", None)  # loop closures: accepted, rejected, each with its frames and residual
     summary["loop_closures"] = loop.summary() if loop is not None else {"enabled": False, "accepted": 0}
-    loop = getattr(pipeline, "loop", None)  # loop closures: accepted, rejected, each with its frames and residual
-    summary["loop_closures"] = loop.summary() if loop is not None else {"enabled": False, "accepted": 0}
     if extra:
         summary.update(extra)
     summary.update(evaluate(groundtruth, est))

@@ -113,6 +113,7 @@ class LoopClosureConfig(_Section):
     keyframe_frames: int = Field(20, ge=1, description="... or this many frames")
     keyframe_overlap: float = Field(0.6, ge=0, le=1, description="... or when less than this share of the last keyframe's points is in view")
     submap_keyframes: int = Field(10, ge=2, description="keyframes per submap (one voxel-block grid each)")
+    submap_block_count: int = Field(2000, ge=100, description="initial voxel-block capacity of each submap (it grows beyond it)")
     seed_frames: int = Field(6, ge=1, description="recent frames integrated into a new submap so tracking has a model at once")
     min_separation_frames: int = Field(150, ge=1, description="loop candidates are at least this many frames older")
     search_radius_m: float = Field(2.5, gt=0, description="candidates within this distance of the keyframe's current estimate")

@@ -161,7 +161,6 @@ class LoopCloser:
         self._frame_kf.append(kf.id)
         self._frame_rel.append(np.linalg.inv(kf.T_odom_camera) @ T)
         self._frame_index.append(index)
-        self.map.active.blocks = int(self.map.grid.hashmap().size())
         self.map.enforce_budget(self.world_pose(T)[:3, 3])
         return closed
 

@@ -134,7 +134,9 @@ class MappingPipeline:
             cfg.mapping.integrate_every,
             cfg.device,
             LoopCloser.from_config(
-                cfg.loop_closure, lambda: TsdfMap.from_config(cfg.mapping, cfg.device), cfg.tracking.feature_count,
+                cfg.loop_closure,
+                lambda: TsdfMap.from_config(cfg.mapping.model_copy(update={"block_count": cfg.loop_closure.submap_block_count}), cfg.device),
+                cfg.tracking.feature_count,
                 cfg.mapping.mesh_weight_threshold,
             ) if cfg.loop_closure.enabled else None,
         )

@@ -73,6 +73,7 @@ class Submap:
         self.path: Path | None = None
         self.T_world_odom = np.array(T_world_odom, dtype=np.float64)
         self.blocks = 0
+        self.capacity = 0  # blocks the grid has allocated memory for
         self.centre_odom = np.zeros(3)  # mean camera position of its keyframes, odometry frame
         self._centre_n = 0
 
@@ -81,7 +82,7 @@ class Submap:
         return self.tsdf is not None
 
     def nbytes(self, block_resolution: int) -> int:
-        return self.blocks * block_resolution**3 * BYTES_PER_VOXEL
+        return max(self.blocks, self.capacity) * block_resolution**3 * BYTES_PER_VOXEL
 
     def add_camera(self, p_odom: npt.NDArray[np.float64]) -> None:
         self._centre_n += 1
@@ -156,7 +157,8 @@ class SubmapMap:
         T_odom_camera: npt.NDArray[np.float64], depth_scale: float,
     ) -> None:
         self._tsdf.integrate(depth, colour, intrinsics, T_odom_camera, depth_scale)
-        self.active.blocks = int(self._tsdf.grid.hashmap().size())
+        h = self._tsdf.grid.hashmap()
+        self.active.blocks, self.active.capacity = int(h.size()), int(h.capacity())
 
     def raycast(
         self, intrinsics: CameraIntrinsics, T_odom_camera: npt.NDArray[np.float64], depth_scale: float, colour: bool = True
