@@ -7,6 +7,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from app.mapping_job import run_mapping
@@ -14,7 +15,7 @@ from app.runs import FUSION_CHOICES
 from slam.modes import AUTO
 from app.settings import SettingsError, load_settings
 from drivers import DriverError
-from drivers.registry import open_dataset
+from drivers.registry import open_source
 from slam.types import SlamError
 
 # The documented fast preset: coarser voxels (1.5 cm, truncation 4 voxels) make integration and ray
@@ -42,7 +43,7 @@ def _overrides(device: str | None, method: str | None, voxel: float | None, scal
 
 
 def map_command(
-    source: Annotated[Path, typer.Argument(help="TUM RGB-D folder or 3DMatch sequence folder")],
+    source: Annotated[str, typer.Argument(help="TUM/3DMatch/simulator folder, .mcap, ROS 2 bag folder, ROS 1 or RealSense .bag, Azure Kinect .mkv")],
     out: Annotated[Path, typer.Option("--out", "-o", help="output folder")],
     device: Annotated[Optional[str], typer.Option(help="Open3D device: CPU:0 or CUDA:0")] = None,
     method: Annotated[Optional[str], typer.Option(help="tracking: point-to-plane | intensity | hybrid")] = None,
@@ -67,7 +68,7 @@ def map_command(
             overrides["loop_closure"] = {"enabled": loop_closure}
         settings = load_settings(config, overrides)
         kwargs = {"max_frames": max_frames} if max_frames else {}
-        dataset = open_dataset(source, **kwargs)
+        dataset = open_source(source, **kwargs)
         with Progress(
             TextColumn("[bold]mapping"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
             TimeRemainingColumn(), console=console, transient=False,
@@ -79,8 +80,10 @@ def map_command(
 
             run = run_mapping(dataset, out, settings, fusion, on_frame, write_mesh=not no_mesh)
     except (SettingsError, DriverError, SlamError, ValueError) as e:
-        console.print(f"[red]error:[/red] {e}")
+        console.print(f"[red]error:[/red] {escape(str(e))}")
         raise typer.Exit(2) from e
+    for p in getattr(dataset, "problems", [])[:20]:
+        console.print(f"[yellow]warning:[/yellow] {escape(p)}")
     s = run.summary
     line = f"{s['frames']} frames, {s['fps']:.2f} fps, lost {s['lost_frames']}"
     if "ate_rmse_m" in s:
