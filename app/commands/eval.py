@@ -13,7 +13,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from slam.evaluation import ErrorStatistics, ate, rpe
-from slam.trajectory_io import read_tum
+from drivers import DriverError
+from drivers.logs.trajectories import read_trajectory as read_tum
 from slam.types import SlamError
 
 eval_app = typer.Typer(
@@ -30,8 +31,8 @@ class DeltaUnitOption(str, Enum):
     meters = "meters"
 
 
-RefArg = Annotated[Path, typer.Argument(help="Reference (ground-truth) trajectory, TUM format.")]
-EstArg = Annotated[Path, typer.Argument(help="Estimated trajectory, TUM format.")]
+RefArg = Annotated[str, typer.Argument(help="Reference (ground-truth) trajectory: TUM file or LOG#TOPIC (pose/odometry topic, /tf:PARENT.CHILD).")]
+EstArg = Annotated[str, typer.Argument(help="Estimated trajectory: TUM file or LOG#TOPIC.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON (metres) instead of a table.")]
 MaxDiffOpt = Annotated[float, typer.Option("--max-diff", help="Largest time difference (s) for matching stamps.")]
 OffsetOpt = Annotated[float, typer.Option("--offset", help="Time offset (s) added to the estimate's stamps.")]
@@ -72,7 +73,7 @@ def ate_command(
     """Absolute trajectory error (translation, metres)."""
     try:
         result = ate(read_tum(ref), read_tum(est), align=align, correct_scale=correct_scale, max_diff_s=max_diff, offset_s=offset)
-    except SlamError as err:
+    except (SlamError, DriverError) as err:
         raise _fail(err) from None
     if json_out:
         typer.echo(json.dumps(result.as_dict(), indent=2))
@@ -123,7 +124,7 @@ def rpe_command(
             offset_s=offset,
             all_pairs=all_pairs,
         )
-    except SlamError as err:
+    except (SlamError, DriverError) as err:
         raise _fail(err) from None
     if json_out:
         typer.echo(json.dumps(result.as_dict(), indent=2))
