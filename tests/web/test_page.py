@@ -180,7 +180,7 @@ def test_start_and_stop_a_session_with_live_status(page, service):
     sign_in(page, service)
     examples = service["api"].get("/info").json()["source_examples"]
     assert page.get_by_test_id("source-examples").locator("button").count() == len(examples)
-    sid = start(page, "sim://lab?seed=1")
+    sid = start(page, "sim://corridor?seed=1")  # about two minutes long: still running when stopped
     page.get_by_test_id("state").filter(has_text="running").wait_for(timeout=60000)
     first = wait_frames(page, 1)
     later = wait_for(lambda: (n := number(page, "frames")) and n > first and n, 60, "the frame counter did not grow")
@@ -190,11 +190,10 @@ def test_start_and_stop_a_session_with_live_status(page, service):
     assert number(page, "dropped") is not None
     wait_for(lambda: page.get_by_test_id("pose-position").inner_text() != "–", 30, "no pose was shown")
     assert re.search(r"\d+(\.\d+)? mm", page.get_by_test_id("pose-sigma").inner_text()), "no position sigma shown"
-    # the embedded live view points at the viewer port on the page's host
+    # the embedded live view points at the viewer port on the page's host and draws
     assert page.get_by_test_id("viewer").get_attribute("src") == f"http://127.0.0.1:{service['viewer_port']}/"
-    frame = page.frame_locator("[data-testid=viewer]")
-    frame.locator("canvas").first.wait_for(timeout=60000)
-    page.wait_for_timeout(3000)
+    page.frame_locator("[data-testid=viewer]").locator("canvas").first.wait_for(timeout=60000)
+    page.wait_for_timeout(2000)
     shot(page, "session-running")
     page.get_by_test_id("stop").click()
     page.get_by_test_id("state").filter(has_text=re.compile("stopped|done")).wait_for(timeout=60000)
@@ -235,8 +234,10 @@ def test_upload_shows_progress_to_100_then_mesh_downloads_and_loads(page, servic
         return v >= 100 and "100 %" in page.get_by_test_id("upload-status").inner_text()
 
     wait_for(progress, 300, "the upload's progress bar did not reach 100 %", poll_s=0.1)
+    page.get_by_test_id("state").filter(has_text="done").wait_for(timeout=120000)
+    page.get_by_test_id("upload-status").filter(has_text="mapped 100 %").wait_for(timeout=10000)
     assert service["api"].get(f"/sessions/{sid}").json()["state"] == "done"
-    page.get_by_test_id("state").filter(has_text="done").wait_for(timeout=30000)
+    assert seen[0] < 100 or len(seen) == 1, "the bar started full"
     # the mesh, fetched with the token by the page, is a real mesh
     for testid, kind in (("download-mesh-ply", "ply"), ("download-mesh-glb", "glb")):
         with page.expect_download(timeout=60000) as dl:

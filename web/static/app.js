@@ -390,7 +390,7 @@
       return;
     }
     const p = s.state === "done" ? 100 : Math.round(100 * (s.progress || 0));
-    setUpload(p, s.state === "done" ? "mapped 100 %" : `mapping ${p} %`);
+    setUpload(p, s.state === "done" ? "mapped 100 %" : (p >= 100 ? "mapping 100 %, writing the results" : `mapping ${p} %`));
     if (s.state === "done") ui.uploadSession = null;
   }
 
