@@ -9,7 +9,8 @@ wrote) and, when asked, samples the TSDF's zero crossing in those blocks only:
      before them in x, y or z (their crossings with a written block moved too);
   2. copy those blocks and their positive neighbours (a crossing between a block's last voxel
      and the next block's first is found from both) into a small voxel-block grid;
-  3. extract that grid's surface points (positions, normals, colours) with Open3D;
+  3. extract that grid's surface points (positions, normals, colours) with Open3D (when more
+     than half the map changed, extract the whole map instead: cheaper than the copy);
   4. keep the points that fall in a changed block, thinned to one per ``point_stride`` voxels;
   5. return them grouped by block as a frozen ``MapDelta``.
 
@@ -94,6 +95,9 @@ class MapDelta:
 class MapChangeTracker:
     """Which voxel blocks of a ``TsdfMap`` changed, and their surface; see the module docstring."""
 
+    # a delta of more than 1 / FULL_GRID_SHARE of the map's blocks is cut out of a full extraction
+    FULL_GRID_SHARE = 2
+
     def __init__(self, tsdf: TsdfMap, weight_threshold: float = 3.0, point_stride: int = 2) -> None:
         if point_stride < 1 or tsdf.block_resolution % point_stride:
             raise InputError(
@@ -163,7 +167,8 @@ class MapChangeTracker:
         C = np.zeros((0, 3), np.uint8)
         N = np.zeros((0, 3), np.float32)
         if len(changed) and map_blocks:
-            if full:
+            if full or len(changed) * self.FULL_GRID_SHARE > map_blocks:
+                # most of the map changed: extracting all of it costs less than copying it first
                 pcd = tsdf.grid.extract_point_cloud(self.weight_threshold).cpu()
             else:
                 pcd = self._extract_subgrid(changed)
@@ -191,7 +196,7 @@ class MapChangeTracker:
             first[order[lead]] = True
             keep &= first
         P, C, N, pos = P[keep], C[keep], N[keep], pos[keep]
-        order = np.argsort(pos, kind="stable")
+        order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], pos))  # by block, then position: the same for any extraction
         bi = pos[order].astype(np.int32)
         counts = np.bincount(bi, minlength=len(changed)).astype(np.int32)
         return MapDelta(

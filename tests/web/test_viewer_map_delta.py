@@ -92,3 +92,22 @@ def test_point_stride_must_divide_the_block():
     assert t.delta() is None and len(t.full_snapshot().points) == 0
     t.close()
     assert t._on_integrate not in m.block_listeners
+
+
+def test_subgrid_and_whole_map_extraction_agree(desk):
+    """A delta cut out of a small grid of its blocks equals the same delta cut out of the whole map."""
+    small, whole = MapChangeTracker(desk.tracker.tsdf), MapChangeTracker(desk.tracker.tsdf)
+    small.FULL_GRID_SHARE = 0  # always copy the blocks into a small grid
+    whole.FULL_GRID_SHARE = 10**9  # always extract the whole map
+    try:
+        T = desk.outcomes[-1].T_world_camera.copy()
+        T[:3, 3] += np.array([0.0, 0.3, 0.0])  # overlapping the map: old blocks change too
+        integrate_at(desk, desk.frames[-2], T)
+        a, b = small.delta(), whole.delta()
+        assert a is not None and b is not None
+        assert np.array_equal(a.block_keys, b.block_keys) and np.array_equal(a.counts, b.counts)
+        assert len(a.block_keys) < a.map_blocks
+        assert np.array_equal(a.points, b.points) and np.array_equal(a.colours, b.colours)
+    finally:
+        small.close()
+        whole.close()
