@@ -112,6 +112,9 @@ def connect(
             kwargs.pop("include_dashboard")  # a Ray Client connection takes no dashboard settings
         try:
             ray.init(address=requested, **kwargs)
+        except KeyboardInterrupt:
+            ray.shutdown()  # stop what a half-started local Ray has running (its agents outlive a dead driver)
+            raise
         except ConnectionError as e:
             raise BatchError(f"cannot reach the Ray cluster at {requested}: {_one_line(e)}; is `ray start --head` running there?") from e
         except (RuntimeError, ValueError) as e:

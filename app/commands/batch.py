@@ -72,6 +72,9 @@ def batch_command(
             cluster = batch.connect(address, num_cpus=workers)
     except (SettingsError, batch.BatchError) as e:
         fail(str(e))
+    except KeyboardInterrupt:
+        console.print("[yellow]cancelled[/yellow] while Ray was starting; no job was submitted")
+        raise typer.Exit(130) from None
     res = ", ".join(f"{cluster.resources.get(k, 0):g} {k}" for k in ("CPU", "GPU") if k in cluster.resources)
     console.print(f"Ray {cluster.ray_version} at {cluster.address}: {cluster.nodes} node(s), {res}; {len(sources)} recording(s)")
     options = batch.JobOptions(fusion=fusion, max_frames=max_frames, write_mesh=not no_mesh)
