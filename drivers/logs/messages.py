@@ -161,7 +161,8 @@ def camera_info(msg: Any, topic: str) -> CameraIntrinsics:
     """Intrinsics of a sensor_msgs/CameraInfo or foxglove.CameraCalibration (plumb_bob /
     rational_polynomial distortion in OpenCV order)."""
     K = _get(msg, "k", "K")
-    D = _get(msg, "d", "D", default=()) or ()
+    D = _get(msg, "d", "D")
+    D = () if D is None else D
     w, h = int(_get(msg, "width", default=0)), int(_get(msg, "height", default=0))
     if K is None or len(K) != 9:
         raise DriverError(f"{topic}: camera info has no 3x3 K matrix")
