@@ -34,13 +34,28 @@ TUM_CAMERAS = {
 TUM_DEPTH_SCALE = 5000.0
 
 
+def _text(path: Path) -> str:
+    """A text file of the folder; DriverError when it cannot be read or is not UTF-8 text."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DriverError(f"{path} is not UTF-8 text (byte {e.start}); TUM list files are lines of numbers and names") from None
+    except OSError as e:
+        raise DriverError(f"cannot read {path}: {e.strerror or e}") from None
+
+
 def _stamps_by_file(path: Path) -> dict[str, int]:
     """filename -> exact integer-nanosecond stamp, from a TUM list file's text."""
     out = {}
-    for line in path.read_text().splitlines():
+    for n, line in enumerate(_text(path).splitlines(), 1):
         parts = line.split()
         if len(parts) >= 2 and not parts[0].startswith("#"):
-            out[parts[1]] = parse_stamp_ns(parts[0])
+            try:
+                out[parts[1]] = parse_stamp_ns(parts[0])
+            except (ValueError, ArithmeticError):
+                raise DriverError(
+                    f"line {n} of {path}: the timestamp {parts[0][:40]!r} is not a finite number of seconds"
+                ) from None
     return out
 
 
@@ -48,7 +63,7 @@ def _list_file(path: Path) -> list[tuple[float, str]]:
     if not path.is_file():
         raise DriverError(f"{path} is missing; a TUM RGB-D folder needs rgb.txt and depth.txt")
     out: list[tuple[float, str]] = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(_text(path).splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -56,7 +71,9 @@ def _list_file(path: Path) -> list[tuple[float, str]]:
         try:
             out.append((float(parts[0]), parts[1]))
         except (ValueError, IndexError):
-            raise DriverError(f"line {n} of {path}: expected 'timestamp filename', got {line!r}") from None
+            raise DriverError(f"line {n} of {path}: expected 'timestamp filename', got {line[:60]!r}") from None
+        if not np.isfinite(out[-1][0]):
+            raise DriverError(f"line {n} of {path}: the timestamp {parts[0][:40]!r} is not a finite number of seconds")
     return out
 
 
@@ -81,7 +98,7 @@ def _stamped_rows(path: Path, ncols: int) -> tuple[list[int], np.ndarray]:
     """Rows of 'timestamp v1 .. v{ncols-1}': exact integer-nanosecond stamps and float values."""
     stamps: list[int] = []
     rows: list[list[float]] = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(_text(path).splitlines(), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -92,7 +109,9 @@ def _stamped_rows(path: Path, ncols: int) -> tuple[list[int], np.ndarray]:
             stamps.append(parse_stamp_ns(parts[0]))
             rows.append([float(x) for x in parts[1:ncols]])
         except (ValueError, ArithmeticError):
-            raise DriverError(f"line {n} of {path}: not a number in {s!r}") from None
+            raise DriverError(f"line {n} of {path}: not a number in {s[:60]!r}") from None
+        if not np.isfinite(rows[-1]).all():
+            raise DriverError(f"line {n} of {path}: NaN or inf in {s[:60]!r}; remove the line")
     return stamps, np.array(rows, dtype=np.float64).reshape(-1, ncols - 1)
 
 

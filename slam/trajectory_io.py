@@ -31,6 +31,7 @@ from slam.types import PoseStamped, SlamError
 TUM_COLUMNS = "timestamp tx ty tz qx qy qz qw"
 _SEPARATORS = re.compile(r"[\s,]+")
 _NS_PER_S = 1_000_000_000
+_MAX_STAMP_S = Decimal(2**63 - 1) / _NS_PER_S
 
 
 class TrajectoryFormatError(SlamError, ValueError):
@@ -190,7 +191,7 @@ class Trajectory:
 def parse_stamp_ns(token: str) -> int:
     """Seconds as decimal text to integer nanoseconds, exactly (rounded half to even below 1 ns)."""
     value = Decimal(token)
-    if not value.is_finite():
+    if not value.is_finite() or value.copy_abs() >= _MAX_STAMP_S:  # beyond int64 nanoseconds (about 292 years)
         raise InvalidOperation
     return int((value * _NS_PER_S).to_integral_value())
 
@@ -199,6 +200,11 @@ def _format_stamp(stamp_ns: int) -> str:
     sign = "-" if stamp_ns < 0 else ""
     seconds, nanos = divmod(abs(int(stamp_ns)), _NS_PER_S)
     return f"{sign}{seconds}.{nanos:09d}"
+
+
+def _shown(text: str, limit: int = 60) -> str:
+    """Input quoted in an error message, cut to ``limit`` characters."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + "..."
 
 
 def parse_tum(text: str, source: str = "<text>") -> Trajectory:
@@ -219,13 +225,14 @@ def parse_tum(text: str, source: str = "<text>") -> Trajectory:
             stamp = parse_stamp_ns(tokens[0])
         except (InvalidOperation, ValueError):
             raise TrajectoryFormatError(
-                f"line {number} of {source}: the timestamp {tokens[0]!r} is not a finite number of seconds"
+                f"line {number} of {source}: the timestamp {_shown(tokens[0])} is not a finite number of seconds "
+                "within +-9.2e9 s (int64 nanoseconds)"
             ) from None
         try:
             values = [float(t) for t in tokens[1:]]
         except ValueError:
             raise TrajectoryFormatError(
-                f"line {number} of {source}: {TUM_COLUMNS} must all be numbers, got {line!r}"
+                f"line {number} of {source}: {TUM_COLUMNS} must all be numbers, got {_shown(line)}"
             ) from None
         if not all(math.isfinite(v) for v in values):
             raise TrajectoryFormatError(
@@ -237,7 +244,7 @@ def parse_tum(text: str, source: str = "<text>") -> Trajectory:
             )
         if stamps and stamp <= stamps[-1]:
             raise TrajectoryFormatError(
-                f"line {number} of {source}: timestamp {tokens[0]} is not after the previous line "
+                f"line {number} of {source}: timestamp {tokens[0][:60]} is not after the previous line "
                 f"{lines[-1]} ({_format_stamp(stamps[-1])}); TUM trajectories must be sorted by time without duplicates"
             )
         stamps.append(stamp)
