@@ -32,6 +32,7 @@ scene (viser keeps the latest message of every node for newcomers).
 from __future__ import annotations
 
 import collections
+import dataclasses
 import threading
 import time
 from collections.abc import Sequence
@@ -88,11 +89,12 @@ class SessionView:
 
     MAX_PENDING_FRAMES = 10000  # beyond it the oldest queued frames drop out of the trajectory
 
-    def __init__(self, viewer: "LiveViewer", session_id: str, title: str, scene: SessionScene) -> None:
+    def __init__(self, viewer: "LiveViewer", session_id: str, title: str) -> None:
         self.viewer = viewer
         self.session_id = session_id
         self.title = title
-        self.scene = scene
+        self.scene: SessionScene | None = None  # built by the viewer thread
+        self.remove_requested = False
         self.created = time.monotonic()
         self.running = True
         self.removed = False
@@ -107,7 +109,10 @@ class SessionView:
     # -- the worker-facing calls: enqueue only -----------------------------------------------
     def update_frame(self, frame: FrameView) -> None:
         with self._lock:
-            self._pending.frames.append(frame)
+            frames = self._pending.frames
+            if frames and frames[-1].colour_thumbnail is not None:
+                frames[-1] = dataclasses.replace(frames[-1], colour_thumbnail=None)  # only the newest is shown
+            frames.append(frame)
             if len(self._pending.frames) > self.MAX_PENDING_FRAMES:
                 del self._pending.frames[0]
             self.frames_queued += 1
@@ -135,12 +140,16 @@ class SessionView:
         self.viewer._wake.set()
 
     def remove(self) -> None:
-        """The session was deleted: its nodes leave the scene."""
-        self.viewer._remove(self.session_id)
+        """The session was deleted: its nodes leave the scene (done by the viewer thread)."""
+        self.remove_requested = True
+        self.viewer._wake.set()
 
     # -- the viewer thread's side --------------------------------------------------------------
     @property
     def pending(self) -> bool:
+        """Something queued that the viewer thread has not applied yet."""
+        if self.scene is None or self.remove_requested:
+            return not self.removed
         with self._lock:
             return not self._pending.empty()
 
@@ -210,26 +219,30 @@ class LiveViewer:
 
     # -- sessions ----------------------------------------------------------------------------
     def session(self, session_id: str, title: str | None = None) -> SessionView:
-        """The view of a session (created on first call; the newest running session is shown)."""
+        """The view of a session (created on first call; the viewer thread adds its nodes and
+        shows it, the newest running session being the one on screen). Returns at once."""
         with self._sessions_lock:
             view = self._sessions.get(session_id)
-            if view is not None:
-                return view
+            if view is None:
+                view = self._sessions[session_id] = SessionView(self, session_id, title or session_id)
+        self._wake.set()
+        return view
+
+    def _build(self, view: SessionView) -> None:
+        """Add a new session's nodes (viewer thread)."""
         with self.scene_lock, self.server.atomic():
-            scene = SessionScene(self.server.scene, session_id, point_size=self.gui_point_size.value,
+            scene = SessionScene(self.server.scene, view.session_id, point_size=self.gui_point_size.value,
                                  chunk_blocks=self.chunk_blocks)
             for layer in LAYERS:
                 scene.set_visible(layer, self.gui_layers[layer].value)
-            view = SessionView(self, session_id, title or session_id, scene)
-            with self._sessions_lock:
-                self._sessions[session_id] = view
-            self._show(session_id)
+            view.scene = scene
+            self._show(view.session_id)
             self._refresh_picker()
-        return view
 
     def sessions(self) -> list[SessionView]:
+        """The sessions on the view (those whose nodes exist)."""
         with self._sessions_lock:
-            return list(self._sessions.values())
+            return [v for v in self._sessions.values() if v.scene is not None]
 
     @property
     def shown(self) -> str | None:
@@ -237,13 +250,15 @@ class LiveViewer:
         return self._shown
 
     def _remove(self, session_id: str) -> None:
+        """Take a session off the view (viewer thread)."""
         with self._sessions_lock:
             view = self._sessions.pop(session_id, None)
         if view is None:
             return
         view.removed = True
         with self.scene_lock, self.server.atomic():
-            view.scene.remove()
+            if view.scene is not None:
+                view.scene.remove()
             if self._shown == session_id:
                 self._shown = None
                 newest = self._newest()
@@ -345,6 +360,13 @@ class LiveViewer:
             now = time.monotonic()
             self._busy = True
             try:
+                with self._sessions_lock:
+                    views = list(self._sessions.values())
+                for view in views:
+                    if view.remove_requested:
+                        self._remove(view.session_id)
+                    elif view.scene is None:
+                        self._build(view)
                 for view in self.sessions():
                     work = view._take_due(now, self.map_interval_s, self.frame_interval_s)
                     if work.empty():
@@ -367,13 +389,18 @@ class LiveViewer:
             finally:
                 self._busy = False
 
+    def _any_pending(self) -> bool:
+        with self._sessions_lock:
+            views = list(self._sessions.values())
+        return any(v.pending for v in views)
+
     def flush(self, timeout_s: float = 10.0) -> bool:
         """Wait until every queued update has been applied; False if that took over ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if not self._busy and not any(v.pending for v in self.sessions()):
+            if not self._busy and not self._any_pending():
                 time.sleep(0.01)
-                if not self._busy and not any(v.pending for v in self.sessions()):
+                if not self._busy and not self._any_pending():
                     return True
             self._wake.set()
             time.sleep(0.01)

@@ -119,10 +119,12 @@ def test_a_client_that_connects_late_gets_the_whole_scene(desk, viewer):
 def test_worker_calls_return_while_the_viewer_thread_is_stuck(desk):
     viewer = LiveViewer("127.0.0.1", free_port(), map_interval_s=0.5, frame_interval_s=0.1)
     try:
-        view = viewer.session("slow", "desk")
         done = threading.Event()
+        views = {}
 
         def worker() -> None:  # the mapping worker's calls: 50 rounds of every frame and every delta
+            views["slow"] = view = viewer.session("slow", "desk")
+            viewer.session("gone", "deleted at once").remove()
             for _ in range(50):
                 for fv, d in zip(desk.views, desk.deltas):
                     view.update_frame(fv)
@@ -133,9 +135,11 @@ def test_worker_calls_return_while_the_viewer_thread_is_stuck(desk):
             t = threading.Thread(target=worker)
             t.start()
             t.join(timeout=60.0)
-            assert done.is_set(), "update_frame/update_map waited for the viewer thread"
-            assert len(view.stats) == 0
+            assert done.is_set(), "session/update_frame/update_map/remove waited for the viewer thread"
+            view = views["slow"]
+            assert len(view.stats) == 0 and view.scene is None
         assert viewer.flush(60.0)
+        assert [v.session_id for v in viewer.sessions()] == ["slow"]
         # throttled: far fewer applies than calls, the newest frame on screen, every block drawn
         maps = [s for s in view.stats if s.kind == "map"]
         assert 1 <= len(maps) < 50 * len(desk.deltas)
@@ -152,6 +156,7 @@ def test_layers_point_size_and_the_session_picker(desk, viewer):
     _feed(a, viewer, desk)
     assert viewer.shown == "a" and not viewer.gui_picker.visible
     b = viewer.session("b", "second")
+    assert viewer.flush(10.0)
     assert viewer.shown == "b" and viewer.gui_picker.visible  # the newest running session
     assert not a.scene.handles["/sessions/a"].visible and b.scene.handles["/sessions/b"].visible
     viewer.gui_picker.value = "first (a)"  # what a click in the picker does
@@ -164,6 +169,7 @@ def test_layers_point_size_and_the_session_picker(desk, viewer):
     assert all(a.scene.handles[n].point_size == pytest.approx(0.03) for n in a.scene.map_node_names())
     a.finish()
     b.remove()
+    assert viewer.flush(10.0)
     assert "b" not in [v.session_id for v in viewer.sessions()] and viewer.shown == "a"
     assert set(LAYERS) == set(viewer.gui_layers)
 
