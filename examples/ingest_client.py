@@ -84,7 +84,7 @@ async def stream(args: argparse.Namespace) -> dict:
             if line.strip() and not line.startswith("#"):
                 p = line.split()
                 accel.append((stamp_ns(p[0]), [float(x) for x in p[1:4]]))
-    async with websockets.connect(ws_url, max_size=2**24) as ws:
+    async with websockets.connect(ws_url, max_size=2**24, ping_interval=20, ping_timeout=60) as ws:
         async def read_acks() -> None:
             async for m in ws:
                 acks.append(json.loads(m))

@@ -76,7 +76,8 @@ def serve_service(
     console.print(f"[bold]fusemap[/bold] serving on http://{host}:{port} (data {data}); open [link={url}]{url}[/link]")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s %(message)s", stream=sys.stderr)
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=int(svc.max_ws_message_mb * 1e6),
-                                           timeout_graceful_shutdown=20))
+                                           # a robot on WiFi and a busy CPU answer pings late: allow a minute
+                                           ws_ping_interval=20.0, ws_ping_timeout=60.0, timeout_graceful_shutdown=20))
     if on_ready is not None:
         _call_when_started(server, lambda: on_ready(url, app.state.service))
     server.run()

@@ -56,8 +56,8 @@ async def ingest(ws: WebSocket, session_id: str) -> None:
                 errors = list(channel.decode_errors)
                 channel.decode_errors.clear()
                 await ws.send_json({"type": "ack", **channel.received, "dropped": channel.dropped_frames, "errors": errors})
-    except WebSocketDisconnect:
-        return  # the client went away; the session keeps what it received and waits for more
+    except (WebSocketDisconnect, RuntimeError):
+        return  # the client went away (or the link timed out); the session keeps what it received and waits for more
 
 
 @secured_router.get("/sessions/{session_id}/ingest", response_model=IngestStatus, responses={**AUTH, **NOT_FOUND, **CONFLICT})

@@ -77,7 +77,11 @@ def wait_state(client: httpx.Client, sid: str, states: tuple[str, ...], timeout:
     deadline = time.monotonic() + timeout
     s: dict = {}
     while time.monotonic() < deadline:
-        s = client.get(f"/api/v1/sessions/{sid}").json()
+        try:
+            s = client.get(f"/api/v1/sessions/{sid}").json()
+        except httpx.TransportError:  # a keep-alive connection the server closed as it was reused
+            time.sleep(0.5)
+            continue
         if s["state"] in states and s["frames"] >= frames:
             return s
         if s["state"] in ("failed",) and "failed" not in states:
