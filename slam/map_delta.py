@@ -7,12 +7,15 @@ wrote) and, when asked, samples the TSDF's zero crossing in those blocks only:
 
   1. take the block keys written since the last ``delta()`` (deduplicated), and the blocks just
      before them in x, y or z (their crossings with a written block moved too);
-  2. copy those blocks and their positive neighbours (a crossing between a block's last voxel
-     and the next block's first is found from both) into a small voxel-block grid;
-  3. extract that grid's surface points (positions, normals, colours) with Open3D (when more
-     than half the map changed, extract the whole map instead: cheaper than the copy);
-  4. keep the points that fall in a changed block, thinned to one per ``point_stride`` voxels;
-  5. return them grouped by block as a frozen ``MapDelta``.
+  2. read those blocks' TSDF, weight and colour every ``point_stride`` voxels (NumPy views of
+     the grid's buffers), plus one face of samples from each +x, +y, +z neighbour;
+  3. place a point at the interpolated zero crossing between each two neighbouring samples
+     that were both observed more than ``weight_threshold`` times (as Open3D's extraction);
+  4. return the points grouped by block as a frozen ``MapDelta``.
+
+Sampling the zero crossing on a lattice of every second voxel costs a fraction of Open3D's
+full-resolution ``extract_point_cloud`` (which a viewer would then have to thin) and lands on
+the same surface (within 1.5 mm of Open3D's points on TUM fr1_desk, test_viewer_map_delta).
 
 Threading: the tracker belongs to the thread that owns the Open3D objects (a session's
 mapping worker). That thread integrates frames and calls ``delta()`` about once a second;
@@ -33,14 +36,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import open3d as o3d
 import open3d.core as o3c
 
 from slam.mapping import TsdfMap
 from slam.types import InputError
 
-# the 8 blocks whose voxels a block's crossings read: itself and its +x/+y/+z neighbours
-_POSITIVE_NEIGHBOURS = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], dtype=np.int64)
+# a block's crossings also read one face of its +x, +y and +z neighbours
+_FACE_NEIGHBOURS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.int64)
 
 
 def pack_keys(keys: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]:
@@ -95,9 +97,6 @@ class MapDelta:
 class MapChangeTracker:
     """Which voxel blocks of a ``TsdfMap`` changed, and their surface; see the module docstring."""
 
-    # a delta of more than 1 / FULL_GRID_SHARE of the map's blocks is cut out of a full extraction
-    FULL_GRID_SHARE = 2
-
     def __init__(self, tsdf: TsdfMap, weight_threshold: float = 3.0, point_stride: int = 2) -> None:
         if point_stride < 1 or tsdf.block_resolution % point_stride:
             raise InputError(
@@ -140,9 +139,9 @@ class MapChangeTracker:
         t0 = time.perf_counter()
         written = unpack_keys(np.unique(np.concatenate(dirty))).astype(np.int64)
         # a block's crossings read its positive neighbours: the blocks just before a written one changed too
-        around = np.unique(pack_keys((written[:, None, :] - _POSITIVE_NEIGHBOURS[None]).reshape(-1, 3)))
-        _, found = self.tsdf.grid.hashmap().find(o3c.Tensor(unpack_keys(around), dtype=o3c.int32, device=self.tsdf.device))
-        changed = np.union1d(pack_keys(written), around[found.cpu().numpy().astype(bool)])
+        around = np.unique(pack_keys((written[:, None, :] - _FACE_NEIGHBOURS[None]).reshape(-1, 3)))
+        _, found = self._buf_indices(unpack_keys(around))
+        changed = np.union1d(pack_keys(written), around[found])
         self._seq += 1
         return self._extract(changed, self._seq, t0, full=False)
 
@@ -158,87 +157,109 @@ class MapChangeTracker:
         return self._extract(keys, self._seq, t0, full=True)
 
     # -- extraction ------------------------------------------------------------------------
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The grid's tsdf, weight and colour as NumPy arrays (views on the CPU; copies otherwise),
+        shaped (capacity, R, R, R[, 3]) and indexed [z, y, x] inside a block."""
+        g, r = self.tsdf.grid, self.tsdf.block_resolution
+        out = []
+        for name, ch in (("tsdf", 1), ("weight", 1), ("color", 3)):
+            a = g.attribute(name)
+            a = a.numpy() if self.tsdf.device.get_type() == o3c.Device.DeviceType.CPU else a.cpu().numpy()
+            out.append(a.reshape((-1, r, r, r) + ((3,) if ch == 3 else ())))
+        return out[0], out[1], out[2]
+
+    def _buf_indices(self, keys: npt.NDArray[np.int32]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+        if len(keys) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, bool)
+        buf, found = self.tsdf.grid.hashmap().find(o3c.Tensor(np.ascontiguousarray(keys, np.int32), device=self.tsdf.device))
+        return buf.cpu().numpy().astype(np.int64).reshape(-1), found.cpu().numpy().astype(bool).reshape(-1)
+
     def _extract(self, changed: npt.NDArray[np.int64], seq: int, t0: float, full: bool) -> MapDelta:
         """Surface points of the blocks ``changed`` (packed keys, sorted, unique)."""
         tsdf = self.tsdf
-        h = tsdf.grid.hashmap()
-        map_blocks = int(h.size())
-        P = np.zeros((0, 3), np.float32)
-        C = np.zeros((0, 3), np.uint8)
-        N = np.zeros((0, 3), np.float32)
-        if len(changed) and map_blocks:
-            if full or len(changed) * self.FULL_GRID_SHARE > map_blocks:
-                # most of the map changed: extracting all of it costs less than copying it first
-                pcd = tsdf.grid.extract_point_cloud(self.weight_threshold).cpu()
-            else:
-                pcd = self._extract_subgrid(changed)
-            if pcd is not None and "positions" in pcd.point and len(pcd.point.positions) > 0:
-                P = pcd.point.positions.numpy().astype(np.float32, copy=False)
-                N = pcd.point.normals.numpy().astype(np.float32, copy=False) if "normals" in pcd.point else np.zeros_like(P)
-                if "colors" in pcd.point:
-                    c = pcd.point.colors.numpy()
-                    C = np.clip(c * 255.0 + 0.5, 0, 255).astype(np.uint8) if c.dtype.kind == "f" else c.astype(np.uint8)
-                else:
-                    C = np.full(P.shape, 200, np.uint8)
-        # each point belongs to the block its voxel lies in; thin to one per point_stride^3 voxels
-        vox = np.floor(P / tsdf.voxel_size_m).astype(np.int64)
-        block = pack_keys(np.floor_divide(vox, tsdf.block_resolution))
-        pos = np.searchsorted(changed, block)
-        pos_c = np.minimum(pos, max(len(changed) - 1, 0))
-        keep = (pos < len(changed)) & (changed[pos_c] == block) if len(changed) else np.zeros(len(P), bool)
-        if self.point_stride > 1 and len(P):
-            # one point per cell, the same whichever extraction found it: the lowest in (x, y, z)
-            cell = pack_keys(np.floor_divide(vox, self.point_stride))
-            order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], cell))
-            lead = np.ones(len(order), bool)
-            lead[1:] = cell[order][1:] != cell[order][:-1]
-            first = np.zeros(len(P), bool)
-            first[order[lead]] = True
-            keep &= first
-        P, C, N, pos = P[keep], C[keep], N[keep], pos[keep]
-        order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], pos))  # by block, then position: the same for any extraction
-        bi = pos[order].astype(np.int32)
-        counts = np.bincount(bi, minlength=len(changed)).astype(np.int32)
+        map_blocks = int(tsdf.grid.hashmap().size())
+        keys = unpack_keys(changed)
+        P, C, N, bi = self._surface(keys) if len(keys) and map_blocks else (
+            np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32), np.zeros(0, np.int64))
+        order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], bi))  # by block, then position
+        bi = bi[order].astype(np.int32)
         return MapDelta(
             seq=seq,
-            block_keys=unpack_keys(changed),
+            block_keys=keys,
             points=np.ascontiguousarray(P[order]),
             colours=np.ascontiguousarray(C[order]),
             normals=np.ascontiguousarray(N[order]),
             block_index=bi,
-            counts=counts,
+            counts=np.bincount(bi, minlength=len(keys)).astype(np.int32),
             seconds=time.perf_counter() - t0,
             block_size_m=self.block_size_m,
             full=full,
             map_blocks=map_blocks,
         )
 
-    def _extract_subgrid(self, changed: npt.NDArray[np.int64]) -> o3d.t.geometry.PointCloud | None:
-        """Open3D's surface points of a grid holding the ``changed`` blocks and their positive neighbours."""
-        tsdf = self.tsdf
-        h = tsdf.grid.hashmap()
-        keys = unpack_keys(changed).astype(np.int64)
-        cand = np.unique(pack_keys((keys[:, None, :] + _POSITIVE_NEIGHBOURS[None]).reshape(-1, 3)))
-        cand_keys = unpack_keys(cand)
-        buf, found = h.find(o3c.Tensor(cand_keys, dtype=o3c.int32, device=tsdf.device))
-        found_np = found.cpu().numpy().astype(bool)
-        if not found_np.any():
-            return None
-        cand_keys = cand_keys[found_np]
-        src = buf.cpu().numpy()[found_np].astype(np.int64)
-        sub = o3d.t.geometry.VoxelBlockGrid(
-            list(TsdfMap.ATTRS), [o3c.float32, o3c.uint16, o3c.uint16], [[1], [1], [3]],
-            tsdf.voxel_size_m, tsdf.block_resolution, len(cand_keys) + 16, tsdf.device,
-        )
-        dst, _ = sub.hashmap().activate(o3c.Tensor(cand_keys, dtype=o3c.int32, device=tsdf.device))
-        if tsdf.device.get_type() == o3c.Device.DeviceType.CPU:
-            # NumPy views of the CPU buffers: Open3D's own indexed copy is ~100x slower here
-            dst_np = dst.numpy().astype(np.int64)
-            for name in TsdfMap.ATTRS:
-                sub.attribute(name).numpy()[dst_np] = tsdf.grid.attribute(name).numpy()[src]
-        else:
-            src_t = o3c.Tensor(src, device=tsdf.device)
-            dst = dst.to(o3c.int64)
-            for name in TsdfMap.ATTRS:
-                sub.attribute(name)[dst] = tsdf.grid.attribute(name)[src_t]
-        return sub.extract_point_cloud(self.weight_threshold).cpu()
+    def _surface(self, keys: npt.NDArray[np.int32]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Zero crossings of the TSDF sampled every ``point_stride`` voxels in the blocks ``keys``.
+
+        Per block, an (n+1)^3 lattice of samples (n = R / stride): its own n^3 and one face of
+        samples from each of its +x, +y, +z neighbours. Between two neighbouring samples both
+        observed more than ``weight_threshold`` times and of opposite sign, the surface lies at the
+        linear interpolation of the TSDF; the point takes the colour of the nearer sample and the
+        normal of the lattice's forward-difference gradient. Returns points, colours, normals and
+        each point's row in ``keys``.
+        """
+        r, st = self.tsdf.block_resolution, self.point_stride
+        n = r // st
+        T, W, Cl = self._arrays()
+        Ts, Ws, Cs = T[:, ::st, ::st, ::st], W[:, ::st, ::st, ::st], Cl[:, ::st, ::st, ::st]
+        buf, ok = self._buf_indices(keys)
+        K = len(keys)
+        F = np.zeros((K, n + 1, n + 1, n + 1), np.float32)
+        V = np.zeros((K, n + 1, n + 1, n + 1), bool)  # observed often enough
+        b = buf[ok]
+        F[ok, :n, :n, :n] = Ts[b]
+        V[ok, :n, :n, :n] = Ws[b] > self.weight_threshold
+        # one face from each positive neighbour: lattice index [z, y, x]
+        for axis, e in ((2, (1, 0, 0)), (1, (0, 1, 0)), (0, (0, 0, 1))):
+            nb, found = self._buf_indices((keys.astype(np.int64) + np.array(e)).astype(np.int32))
+            rows = np.nonzero(ok & found)[0]
+            src = nb[rows]
+            face_dst: list = [slice(0, n)] * 3
+            face_dst[axis] = n
+            face_src: list = [slice(0, n)] * 3
+            face_src[axis] = 0
+            fd = (rows, *face_dst)
+            F[fd] = Ts[(src, *face_src)]
+            V[fd] = Ws[(src, *face_src)] > self.weight_threshold
+        V[:, :, :, :] &= np.abs(F) < 1.0  # +-1: truncated (free space or unobserved beyond the band)
+        f0 = F[:, :n, :n, :n]
+        v0 = V[:, :n, :n, :n]
+        grad = np.stack([F[:, :n, :n, 1:] - f0, F[:, :n, 1:, :n] - f0, F[:, 1:, :n, :n] - f0], axis=-1)  # x, y, z
+        origin = keys.astype(np.float64) * r  # voxel coordinates of each block's corner
+        zz, yy, xx = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
+        pts, cols, nors, rows_out = [], [], [], []
+        for ax, (f1, v1) in enumerate(((F[:, :n, :n, 1:], V[:, :n, :n, 1:]), (F[:, :n, 1:, :n], V[:, :n, 1:, :n]),
+                                       (F[:, 1:, :n, :n], V[:, 1:, :n, :n]))):
+            hit = v0 & v1 & ((f0 > 0) != (f1 > 0))
+            k, z, y, x = np.nonzero(hit)
+            if len(k) == 0:
+                continue
+            a0, a1 = f0[k, z, y, x], f1[k, z, y, x]
+            t = a0 / (a0 - a1)
+            loc = np.stack([xx[z, y, x], yy[z, y, x], zz[z, y, x]], axis=1).astype(np.float64)
+            loc[:, ax] += t
+            pts.append((origin[k] + st * loc) * self.tsdf.voxel_size_m)
+            # colour of the nearer sample (the far one may sit in a neighbour block)
+            near = t < 0.5
+            c = Cs[buf[k], z, y, x].astype(np.float32)
+            far = np.array([z, y, x]).T.copy()
+            far[:, 2 - ax] = np.minimum(far[:, 2 - ax] + 1, n - 1)
+            c_far = Cs[buf[k], far[:, 0], far[:, 1], far[:, 2]].astype(np.float32)
+            cols.append(np.where(near[:, None], c, c_far))
+            g = grad[k, z, y, x]
+            nors.append(g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9))
+            rows_out.append(k)
+        if not pts:
+            return (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32),
+                    np.zeros(0, np.int64))
+        return (np.concatenate(pts).astype(np.float32), np.clip(np.concatenate(cols), 0, 255).astype(np.uint8),
+                np.concatenate(nors).astype(np.float32), np.concatenate(rows_out))

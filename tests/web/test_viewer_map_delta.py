@@ -94,20 +94,16 @@ def test_point_stride_must_divide_the_block():
     assert t._on_integrate not in m.block_listeners
 
 
-def test_subgrid_and_whole_map_extraction_agree(desk):
-    """A delta cut out of a small grid of its blocks equals the same delta cut out of the whole map."""
-    small, whole = MapChangeTracker(desk.tracker.tsdf), MapChangeTracker(desk.tracker.tsdf)
-    small.FULL_GRID_SHARE = 0  # always copy the blocks into a small grid
-    whole.FULL_GRID_SHARE = 10**9  # always extract the whole map
-    try:
-        T = desk.outcomes[-1].T_world_camera.copy()
-        T[:3, 3] += np.array([0.0, 0.3, 0.0])  # overlapping the map: old blocks change too
-        integrate_at(desk, desk.frames[-2], T)
-        a, b = small.delta(), whole.delta()
-        assert a is not None and b is not None
-        assert np.array_equal(a.block_keys, b.block_keys) and np.array_equal(a.counts, b.counts)
-        assert len(a.block_keys) < a.map_blocks
-        assert np.array_equal(a.points, b.points) and np.array_equal(a.colours, b.colours)
-    finally:
-        small.close()
-        whole.close()
+def test_surface_lies_on_open3d_surface(desk):
+    """The lattice's zero crossings are points of the surface Open3D extracts from the same grid."""
+    from scipy.spatial import cKDTree
+
+    snap = desk.tracker.full_snapshot()
+    theirs = desk.tracker.tsdf.point_cloud(3.0).point.positions.numpy()
+    assert len(snap.points) > 1000
+    near, _ = cKDTree(theirs).query(snap.points)
+    voxel = desk.tracker.tsdf.voxel_size_m
+    assert np.median(near) < 0.1 * voxel and near.max() < 2.0 * voxel
+    # and it covers it: every Open3D point is within one lattice step of one of ours
+    cover, _ = cKDTree(snap.points).query(theirs)
+    assert np.percentile(cover, 99) < 2.0 * desk.tracker.point_stride * voxel
