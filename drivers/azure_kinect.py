@@ -13,8 +13,9 @@ colour 4096x3072) normalised by the sensor's width and height, in the SDK's orde
 k1..k6, codx, cody, p2, p1. A recording mode's intrinsics are a crop and a scale of those (NFOV
 unbinned depth: the 640x576 centre crop; 16:9 colour: rows 384..2688 of the 4:3 sensor, scaled to
 the mode's width), then shifted by half a pixel from the SDK's pixel-corner origin to OpenCV's
-pixel-centre origin. ``Rt`` of each camera maps depth-camera coordinates into that camera's
-(metres).
+pixel-centre origin. The colour camera's ``Rt`` maps depth-camera coordinates into the colour
+camera's (metres) with its rotation transposed (the convention that puts depth edges on colour
+edges); the accelerometer's rotation maps depth-camera axes into its own.
 """
 
 from __future__ import annotations
@@ -108,6 +109,10 @@ class K4aCalibration:
             cams = {c["Purpose"]: c for c in info["Cameras"]}
             depth = _depth_mode_camera(cams["CALIBRATION_CameraPurposeDepth"], depth_mode)
             colour = _mode_camera(cams["CALIBRATION_CameraPurposePhotoVideo"], *colour_size)
+            # the colour camera's Rotation as stored, transposed, maps depth-camera points into it
+            # (with the stored Translation): depth edges then land on colour edges, 3 px median on the
+            # recording in the shared data against 57 px as stored
+            colour = K4aCamera(colour.intrinsics, colour.R.T.copy(), colour.t)
         except (KeyError, ValueError, TypeError, IndexError) as e:
             raise DriverError(f"calibration.json is not an Azure Kinect calibration ({type(e).__name__}: {e})") from None
         R_accel = None
@@ -122,6 +127,23 @@ class K4aCalibration:
         return None if self.R_depth_accel is None else self.colour.R @ self.R_depth_accel
 
 
+def project_depth_to_colour(
+    u: npt.NDArray[np.int64], v: npt.NDArray[np.int64], z_m: npt.NDArray[np.float64], cal: K4aCalibration
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Colour-image coordinates (N, 2) and colour-camera depths (N,) metres of depth pixels (u, v)
+    at depths ``z_m``; points behind the colour camera get NaN."""
+    pts = np.stack([u, v], axis=1).astype(np.float64).reshape(-1, 1, 2)
+    xy = cv2.undistortPoints(pts, cal.depth.K, cal.depth.dist, None, None, None,
+                             (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)).reshape(-1, 2)
+    P = np.column_stack([xy * z_m[:, None], z_m])
+    Pc = P @ cal.colour.R.T + cal.colour.t
+    uv, _ = cv2.projectPoints(Pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cal.colour.K, cal.colour.dist)
+    uv = uv.reshape(-1, 2)
+    behind = Pc[:, 2] <= 0.05
+    uv[behind] = np.nan
+    return uv, Pc[:, 2]
+
+
 def register_depth_to_colour(
     depth_mm: npt.NDArray[np.uint16], cal: K4aCalibration
 ) -> npt.NDArray[np.uint16]:
@@ -129,21 +151,13 @@ def register_depth_to_colour(
 
     Each depth pixel is splatted onto the 2x2 colour pixels around its projection, nearest kept
     (the colour image is sampled about 1.2 times more densely than the depth image)."""
-    dK, cK = cal.depth.intrinsics, cal.colour.intrinsics
+    cK = cal.colour.intrinsics
     v, u = np.nonzero(depth_mm)
-    z = depth_mm[v, u].astype(np.float64) / 1000.0
-    if z.size == 0:
+    if u.size == 0:
         return np.zeros((cK.height, cK.width), np.uint16)
-    pts = np.stack([u, v], axis=1).astype(np.float64).reshape(-1, 1, 2)
-    xy = cv2.undistortPoints(pts, cal.depth.K, cal.depth.dist, None, None, None,
-                             (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6)).reshape(-1, 2)
-    P = np.column_stack([xy * z[:, None], z])
-    Pc = P @ cal.colour.R.T + cal.colour.t
-    front = Pc[:, 2] > 0.05
-    Pc = Pc[front]
-    uv, _ = cv2.projectPoints(Pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cal.colour.K, cal.colour.dist)
-    uv = uv.reshape(-1, 2)
-    zc = np.round(Pc[:, 2] * 1000.0)
+    uv, zc = project_depth_to_colour(u, v, depth_mm[v, u].astype(np.float64) / 1000.0, cal)
+    front = np.isfinite(uv).all(axis=1)
+    uv, zc = uv[front], np.round(zc[front] * 1000.0)
     out = np.full((cK.height, cK.width), np.inf)
     base = np.floor(uv - 0.5).astype(np.int64)  # the 2x2 pixel centres around the projection
     for dx in (0, 1):
