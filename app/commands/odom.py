@@ -49,6 +49,17 @@ def _no_samples(source: EncoderSource, url: str, seconds: float) -> str | None:
     )
 
 
+def _echo_gaps(source: EncoderSource, seen: int) -> int:
+    """Print the link gaps found since the first ``seen``; returns how many there are now."""
+    for gap in source.gaps[seen:]:
+        typer.echo(
+            f"gap: {gap.missed} samples from seq {gap.first_missed} ({gap.duration_s:.3f} s, "
+            f"{'link lost' if gap.link_lost else 'lines lost'}); recovered left {gap.left_change:+d} "
+            f"right {gap.right_change:+d} counts"
+        )
+    return len(source.gaps)
+
+
 def _yaw(pose: PoseStamped) -> float:
     T = pose.T_frame_child
     return math.atan2(T[1, 0], T[0, 0])
@@ -81,13 +92,7 @@ def listen(
 
     def on_second(r: StreamReport) -> None:
         t, pose = state["tick"], state["pose"]
-        for gap in source.gaps[int(state["gaps"]) :]:
-            typer.echo(
-                f"gap: {gap.missed} samples from seq {gap.first_missed} ({gap.duration_s:.3f} s, "
-                f"{'link lost' if gap.link_lost else 'lines lost'}); recovered left {gap.left_change:+d} "
-                f"right {gap.right_change:+d} counts"
-            )
-        state["gaps"] = len(source.gaps)
+        state["gaps"] = _echo_gaps(source, int(state["gaps"]))
         rate = r.samples - int(state["samples_at"])
         state["samples_at"] = r.samples
         st = source.parser.stats
@@ -121,8 +126,19 @@ def record_command(
 ) -> None:
     """Record ticks to a text file in the simulator's wheel.txt layout (plus seq and device time)."""
     source = _open(url)
+    seen = {"gaps": 0, "down": False}
+
+    def on_second(r: StreamReport) -> None:
+        seen["gaps"] = _echo_gaps(source, seen["gaps"])
+        down = not source.link.connected
+        if down and not seen["down"]:
+            typer.echo(f"link down: {source.link.last_error}; reconnecting (the counts are cumulative: no motion is lost)", err=True)
+        elif seen["down"] and not down:
+            typer.echo("link up again", err=True)
+        seen["down"] = down
+
     try:
-        report = record(source, out, seconds)
+        report = record(source, out, seconds, on_second=on_second)
     except OSError as err:
         typer.echo(f"error: cannot write {out}: {err}", err=True)
         raise typer.Exit(1) from err
@@ -132,6 +148,7 @@ def record_command(
     if why is not None:
         typer.echo(f"error: {why}; {out} holds only the header", err=True)
         raise typer.Exit(1)
+    _echo_gaps(source, seen["gaps"])
     typer.echo(
         f"wrote {report.samples} samples to {out} in {report.seconds:.1f} s ({report.rate_hz:.1f} Hz); "
         f"{source.parser.stats.summary()}; {len(source.gaps)} link gaps"

@@ -56,8 +56,21 @@ def stream(
     return report
 
 
-def record(source: EncoderSource, out: Path, seconds: float | None, out_file: TextIO | None = None) -> StreamReport:
-    """Write every tick to ``out`` (wheel.txt layout), flushing each second."""
+def record(
+    source: EncoderSource,
+    out: Path,
+    seconds: float | None,
+    out_file: TextIO | None = None,
+    on_second: Callable[[StreamReport], None] | None = None,
+) -> StreamReport:
+    """Write every tick to ``out`` (wheel.txt layout), flushing each second (then on_second)."""
+
     with out.open("w", encoding="ascii") as f:
         f.write(WHEEL_HEADER)
-        return stream(source, seconds, lambda t: f.write(format_wheel_row(t)), lambda r: f.flush())
+
+        def second(r: StreamReport) -> None:
+            f.flush()
+            if on_second is not None:
+                on_second(r)
+
+        return stream(source, seconds, lambda t: f.write(format_wheel_row(t)), second)

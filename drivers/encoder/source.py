@@ -49,6 +49,7 @@ class EncoderSource:
         self._last: DecodedSample | None = None
         self._epoch = 0
         self._events_seen = 0
+        self._dropped = False  # the link was lost since the last sample
 
     @classmethod
     def from_url(cls, url: str, **kwargs) -> "EncoderSource":
@@ -86,11 +87,12 @@ class EncoderSource:
         if not data:
             return out
         arrival = self._host_ns()
-        dropped = self._link_dropped_since_last()
+        # an outage belongs to the next sample, which may come several reads after the reconnect
+        self._dropped = self._link_dropped_since_last() or self._dropped
         for msg in self.parser.feed(data):
             if isinstance(msg, DecodedSample):
-                out.append(self._ticks(msg, arrival, dropped))
-                dropped = False
+                out.append(self._ticks(msg, arrival, self._dropped))
+                self._dropped = False
             elif isinstance(msg, Reply):
                 self.replies.append(msg)
         return out

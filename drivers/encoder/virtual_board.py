@@ -8,6 +8,7 @@ the firmware. Used by the tests and by the simulator; ``history`` keeps the true
 from __future__ import annotations
 
 import os
+import queue
 import select
 import socket
 import threading
@@ -68,17 +69,85 @@ class VirtualBoard:
         self._server: socket.socket | None = None
         self._conn: socket.socket | None = None
         self.address: tuple[str, int] | None = None
+        self.link_path: str | None = None  # a stable name for the pty, like /dev/serial/by-id/...
+        self._requests: queue.Queue[tuple[Callable[[], None], threading.Event]] = queue.Queue()
 
     # -- endpoints --------------------------------------------------------------------------------
-    def serve_pty(self) -> str:
-        """Start sending on a new pseudo-terminal; returns the path for the host (pyserial) side."""
+    def serve_pty(self, link_path: str | None = None) -> str:
+        """Start sending on a new pseudo-terminal; returns the path for the host (pyserial) side.
+
+        With ``link_path`` that path is a symbolic link to the pty (as udev's /dev/serial/by-id/
+        names are) and is returned instead; ``unplug``/``replug`` then remove and recreate it."""
+        self.link_path = link_path
+        self._open_pty()
+        self._start()
+        return link_path or self.pty_path  # type: ignore[return-value]
+
+    def _open_pty(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)  # no echo, no line editing: a plain 8-bit link like a USB-serial adapter
         os.set_blocking(master, False)
         self._master, self._slave = master, slave
         self.pty_path = os.ttyname(slave)
-        self._start()
-        return self.pty_path
+        if self.link_path is not None:
+            tmp = f"{self.link_path}.new"
+            os.symlink(self.pty_path, tmp)
+            os.replace(tmp, self.link_path)
+
+    def _in_board_thread(self, fn: Callable[[], None]) -> None:
+        """Run fn between two steps of the board's loop (so no read or write is using the fds)."""
+        done = threading.Event()
+        self._requests.put((fn, done))
+        if not done.wait(5.0):
+            raise RuntimeError("the virtual board did not take the request within 5 s")
+
+    def unplug(self) -> None:
+        """The USB adapter is pulled: the pty hangs up (the host's reads fail) and its name is gone.
+        The board keeps sampling; lines meanwhile are lost."""
+
+        def pull() -> None:
+            with self._lock:
+                for fd in (self._master, self._slave):
+                    if fd is not None:
+                        os.close(fd)
+                self._master = self._slave = None
+                self._out.clear()
+            if self.link_path is not None and os.path.lexists(self.link_path):
+                os.unlink(self.link_path)
+
+        self._in_board_thread(pull)
+
+    def replug(self) -> str:
+        """The adapter is plugged back in: a new pty (a new /dev/pts number) behind the same link path."""
+        self._in_board_thread(self._open_pty)
+        return self.link_path or self.pty_path  # type: ignore[return-value]
+
+    def bridge_off(self) -> None:
+        """The TCP bridge loses power: the connection drops and connections are refused."""
+
+        def off() -> None:
+            with self._lock:
+                for sock in (self._conn, self._server):
+                    if sock is not None:
+                        sock.close()
+                self._conn = self._server = None
+                self._out.clear()
+
+        self._in_board_thread(off)
+
+    def bridge_on(self) -> None:
+        """The bridge is back, listening on the same address."""
+        assert self.address is not None, "serve_tcp first"
+
+        def on() -> None:
+            server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            server.bind(self.address)
+            server.listen(1)
+            server.setblocking(False)
+            self._server = server
+
+        self._in_board_thread(on)
 
     def serve_tcp(self, host: str = "127.0.0.1", port: int = 0) -> tuple[str, int]:
         """Start sending to whoever connects, one client at a time, like a serial-to-TCP bridge."""
@@ -108,6 +177,8 @@ class VirtualBoard:
             if fd is not None:
                 os.close(fd)
         self._master = self._slave = None
+        if self.link_path is not None and os.path.islink(self.link_path):
+            os.unlink(self.link_path)
         for s in (self._conn, self._server):
             if s is not None:
                 s.close()
@@ -219,9 +290,21 @@ class VirtualBoard:
             if not isinstance(fd, int):
                 self.drop_clients()
 
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                fn, done = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                fn()
+            finally:
+                done.set()
+
     def _run(self) -> None:
         next_us = 0  # device time of the next sample, whole microseconds like the firmware's
         while not self._stop.is_set() and not self.finished.is_set():
+            self._serve_requests()
             now = time.monotonic() - self._t0
             if now >= next_us / 1e6:
                 self._sample(next_us / 1e6)
@@ -230,4 +313,5 @@ class VirtualBoard:
             self._pump(min(next_us / 1e6 - now, 0.005))
         # send what is left, then stay reachable for commands until closed
         while not self._stop.is_set():
+            self._serve_requests()
             self._pump(0.01)
