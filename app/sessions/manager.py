@@ -189,6 +189,9 @@ class SessionManager:
         with self._lock:
             self._sessions.pop(sid, None)
         s.store.remove()
+        view = getattr(getattr(s, "obs", None), "view", None)
+        if view is not None:
+            view.remove()
         up = getattr(s.info, "upload_dir", None)
         if up and Path(up).resolve().is_relative_to((self.data_dir / "uploads").resolve()):
             import shutil

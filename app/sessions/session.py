@@ -110,6 +110,8 @@ class Session:
         self.mesh_cache: dict[str, tuple[int, Path]] = {}
         self._integrated_frames = 0
         self.ingest: Any = None  # set by the manager for ingest sessions before start
+        self._recorder: Any = None
+        self._recorder_pending = False
         self.finished = threading.Event()
 
     # -- control, from any thread ---------------------------------------------------------------
@@ -219,6 +221,8 @@ class Session:
                     log.warning("session %s: closing its source failed", self.info.id)
             self._observe_end()
             self.store.close()
+            if self.obs.view is not None:
+                self.obs.view.finish()
             self.finished.set()
 
     def _wait_ready(self, src: SessionSource) -> bool:
@@ -308,6 +312,13 @@ class Session:
         self.store.append_pose("visual", o.stamp_ns, o.tracking.T_world_camera)
         if T_wheel is not None:
             self.store.append_pose("wheel", o.stamp_ns, T_wheel)
+        if getattr(self, "_recorder", None) is not None:
+            kind = {"fused": "fused", "thesis": "fused", "wheel": "wheel"}.get(self.run.fusion, "visual")
+            self._record("output", (o.stamp_ns, o.T_world_camera, o.tracking.status, kind))
+            if kind != "visual":
+                self._record("output", (o.stamp_ns, o.tracking.T_world_camera, o.tracking.status, "visual"))
+            if T_wheel is not None and kind != "wheel":
+                self._record("output", (o.stamp_ns, T_wheel, o.tracking.status, "wheel"))
         with self._lock:
             t = self._tracks
             t.stamps.append(o.stamp_ns)
@@ -359,10 +370,14 @@ class Session:
 
     def _record(self, what: str, item: Any) -> None:
         rec = getattr(self, "_recorder", None)
+        if rec is None and what == "frame" and self._recorder_pending:
+            rec = self._open_recorder(item)
         if rec is None:
             return
         try:
-            if what == "frame":
+            if what == "output":
+                rec.write_output(*item)
+            elif what == "frame":
                 rec.write_frame(item)
             elif what == "ticks":
                 rec.write_wheel_ticks(item)
@@ -376,11 +391,20 @@ class Session:
 
     def _observe_start(self, run: Run, src: SessionSource) -> None:
         self._recorder = None
-        if src.live and self.obs.recorder_factory is not None and src.intrinsics is not None:
-            try:
-                self._recorder = self.obs.recorder_factory(self.store.folder / "recording.mcap", src.intrinsics)
-            except Exception as e:  # noqa: BLE001 - a session maps without its recording rather than not at all
-                log.error("session %s: cannot record to MCAP: %s", self.info.id, e)
+        # live sessions record what they receive and compute; opened at the first frame (its depth scale)
+        self._recorder_pending = src.live and self.obs.recorder_factory is not None
+
+    def _open_recorder(self, frame: RgbdFrame) -> Any:
+        self._recorder_pending = False
+        assert self.run is not None
+        try:
+            self._recorder = self.obs.recorder_factory(  # type: ignore[misc]
+                self.store.folder / "recording.mcap", frame.intrinsics, frame.depth_scale, rig_yaml=rig_yaml(self.run.rig),
+                metadata={"session": self.info.id, "source": self.info.source, "fusion": self.run.fusion})
+        except Exception as e:  # noqa: BLE001 - a session maps without its recording rather than not at all
+            log.error("session %s: cannot record to MCAP: %s", self.info.id, e)
+            self._recorder = None
+        return self._recorder
 
     def _observe_end(self) -> None:
         rec = getattr(self, "_recorder", None)
@@ -482,6 +506,18 @@ class Session:
         if run is None:
             return {"mode": self.info.fusion, "params": {}, "ranges": _ranges()}
         return {"mode": run.fusion, "params": fusion_control.params_of(run.prior), "ranges": _ranges()}
+
+
+def rig_yaml(rig: Any) -> str:
+    """The rig as ``calibration.yaml`` text (wheel section and mounts), so a replay builds the same run."""
+    import dataclasses
+
+    import yaml
+
+    doc: dict[str, Any] = {"T_base_camera": np.asarray(rig.T_base_camera).tolist(), "T_base_imu": np.asarray(rig.T_base_imu).tolist()}
+    if rig.calibration is not None:
+        doc["wheel"] = {k: float(v) if isinstance(v, float) else v for k, v in dataclasses.asdict(rig.calibration).items()}
+    return yaml.safe_dump(doc, sort_keys=False)
 
 
 def _ranges() -> dict[str, list[float]]:
