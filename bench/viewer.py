@@ -77,15 +77,17 @@ def _position_covariance(prior) -> np.ndarray | None:
 
 def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 8097) -> dict:
     _ensure_data(data)
+    load_before = os.getloadavg()
     source = open_dataset(data)
     settings = load_settings(None, {})
     r = build_run(source, settings, "auto")
     tracker = MapChangeTracker(r.pipeline.map)
     viewer = LiveViewer("127.0.0.1", port, map_interval_s=0.0, frame_interval_s=0.0)
     probe = ViewerProbe(viewer.url)
-    inc = viewer.session("inc", "corridor (changed blocks)")
     naive = viewer.session("naive", "corridor (whole map)")
-    viewer.gui_picker.value = next(k for k, v in viewer._picker_ids.items() if v == "inc")
+    inc = viewer.session("inc", "corridor (changed blocks)")  # the newest: on screen
+    assert viewer.flush(30.0)
+    replay: list[tuple[int, str, object]] = []  # (stamp_ns, "frame" | "map", FrameView | MapDelta)
     rows: list[dict] = []
     frame_rows: list[dict] = []
     map_seconds = [0.0]
@@ -99,6 +101,7 @@ def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 
             o.tracking.T_world_camera if o.tracking.status != "lost" else None, None, o.tracking.status,
             _position_covariance(r.prior), make_thumbnail(f.colour) if f is not None else None, source.intrinsics,
         )
+        replay.append((o.stamp_ns, "frame", fv))
         t0 = time.monotonic()
         inc.update_frame(fv)
         assert viewer.flush(30.0)
@@ -111,6 +114,7 @@ def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 
         d = tracker.delta()
         if d is None:
             return
+        replay.append((o.stamp_ns, "map", d))
         t0 = time.monotonic()
         inc.update_map(d)
         wire_inc = _wire(probe, viewer, inc, t0)
@@ -137,9 +141,11 @@ def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 
     frames_by_index = {f.index if f.index >= 0 else i: f for i, f in enumerate(frames)}
     result = r.pipeline.run(frames, source.wheel_ticks(), source.imu(), (), on_frame)
     probe.close()
+    live = _replay(replay, port + 1)
     res = {"rows": rows, "frames": frame_rows, "fps_with_viewer": result.fps, "frames_mapped": result.frames,
            "fusion": r.fusion, "voxel_size_m": settings.mapping.voxel_size_m, "point_stride": tracker.point_stride,
-           "chunk_blocks": viewer.chunk_blocks, "every": every, "errors": list(viewer.errors)}
+           "chunk_blocks": viewer.chunk_blocks, "every": every, "errors": list(viewer.errors) + live.pop("errors"),
+           "live": live, "loadavg_before": load_before, "loadavg_after": os.getloadavg()}
     write_out(res)
     if screenshot is not None:
         naive.remove()  # the view as a user sees it: one session
@@ -149,6 +155,47 @@ def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 
             print(f"no screenshot: {type(e).__name__}: {e}", file=sys.stderr)
     viewer.close()
     return res
+
+
+def _replay(events: list[tuple[int, str, object]], port: int) -> dict:
+    """The recorded frame views and deltas again, at sensor rate, through a viewer with its default
+    throttling (map at most 1 Hz, frames 10 Hz), as a live session feeds it: what a connected
+    client receives per second, and how long the worker's calls take."""
+    viewer = LiveViewer("127.0.0.1", port)
+    probe = ViewerProbe(viewer.url)
+    view = viewer.session("live", "corridor replayed at sensor rate")
+    assert viewer.flush(30.0)
+    calls: list[float] = []
+    t_wall0, t_sensor0 = time.monotonic(), events[0][0] if events else 0
+    for stamp, kind, obj in events:
+        wait = (stamp - t_sensor0) / 1e9 - (time.monotonic() - t_wall0)
+        if wait > 0:
+            time.sleep(wait)
+        c0 = time.perf_counter()
+        if kind == "frame":
+            view.update_frame(obj)  # type: ignore[arg-type]
+        else:
+            view.update_map(obj)  # type: ignore[arg-type]
+        calls.append(time.perf_counter() - c0)
+    span = max(time.monotonic() - t_wall0, 1e-9)
+    assert viewer.flush(60.0)
+    time.sleep(0.5)
+    stats = list(view.stats)
+    out = {
+        "seconds": span,
+        "frames_in": sum(1 for _, k, _ in events if k == "frame"),
+        "deltas_in": sum(1 for _, k, _ in events if k == "map"),
+        "frame_updates": sum(1 for st in stats if st.kind == "frame"),
+        "map_updates": sum(1 for st in stats if st.kind == "map"),
+        "ws_messages": len(probe.wire_bytes),
+        "ws_bytes": sum(b for _, b in probe.wire_bytes),
+        "call_us_mean": 1e6 * float(np.mean(calls)) if calls else 0.0,
+        "call_us_max": 1e6 * float(np.max(calls)) if calls else 0.0,
+        "errors": list(viewer.errors),
+    }
+    probe.close()
+    viewer.close()
+    return out
 
 
 def _screenshot(viewer: LiveViewer, path: Path) -> Path | None:
@@ -175,6 +222,11 @@ def _screenshot(viewer: LiveViewer, path: Path) -> Path | None:
                 c.camera.position = p + np.array([-2.5, -2.5, 3.0])
                 c.camera.look_at = p + np.array([1.5, 0.0, 0.0])
         page.wait_for_timeout(6000)
+        try:  # the software-WebGL notice covers part of the view
+            page.locator("button[class*='closeButton']").first.click(timeout=3000)
+            page.wait_for_timeout(1000)
+        except Exception:
+            pass
         path.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(path), timeout=180000)
         browser.close()
@@ -198,13 +250,16 @@ def write(res: dict, out: Path, data: Path, argv: list[str]) -> None:
     fr_ms = [f["ms"] for f in res["frames"]]
     fr_kb = [f["bytes"] / 1e3 for f in res["frames"]]
     last = rows[-1] if rows else {}
+    live = res["live"]
     cmd = "nice -n 10 .venv/bin/python bench/viewer.py" + ("" if not argv else " " + " ".join(argv))
     lines = [
         "# Live view: cost of a map update, changed blocks against the whole map resent",
         "",
         f"Command: `{cmd}` (data: `{data.relative_to(ROOT) if data.is_relative_to(ROOT) else data}`, made by "
         f"`fusemap {' '.join(SIM_CMD)} {DEFAULT_DATA.relative_to(ROOT)}` when absent).",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (shared), Python {platform.python_version()}.",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs (load average "
+        f"{res['loadavg_before'][0]:.1f} at the start, {res['loadavg_after'][0]:.1f} at the end: milliseconds are inflated "
+        f"by as much), Python {platform.python_version()}.",
         f"Mapping: fusion {res['fusion']}, voxel {res['voxel_size_m'] * 100:.1f} cm, {res['frames_mapped']} frames; "
         f"a map update every {res['every']} frames (1 s of sensor time); points thinned to one per "
         f"{res['point_stride']}^3 voxels; a scene node per {res['chunk_blocks']}^3 blocks.",
@@ -226,6 +281,12 @@ def write(res: dict, out: Path, data: Path, argv: list[str]) -> None:
         f"Frame updates (camera pose and thumbnail, trajectories, ellipsoid; the viewer sends at most 10 a second): "
         f"{_stats(fr_ms)} ms to build and {np.median(fr_kb) if fr_kb else 0:.1f} kB median on the wire.",
         f"Mapping with the viewer attached (and both map paths measured at every update): {res['fps_with_viewer']:.2f} fps.",
+        "",
+        f"Replayed at sensor rate through the viewer's default throttling ({live['frames_in']} frame views and "
+        f"{live['deltas_in']} deltas in {live['seconds']:.1f} s): {live['frame_updates']} frame updates and "
+        f"{live['map_updates']} map updates applied, a connected client received {live['ws_messages'] / live['seconds']:.1f} "
+        f"websocket messages/s, {live['ws_bytes'] / 1e3 / live['seconds']:.0f} kB/s; the worker's calls "
+        f"(update_frame / update_map) took {live['call_us_mean']:.0f} us on average, {live['call_us_max']:.0f} us at most.",
         "",
         "| frame | map blocks | delta blocks | ms | kB | anchor ms | anchor kB |",
         "|---|---|---|---|---|---|---|",
