@@ -20,7 +20,7 @@ import open3d as o3d
 from app.runs import Run, build_run
 from app.settings import FusemapSettings
 from drivers.base import DatasetSource
-from slam.evaluation import EvaluationError, ate, rpe
+from slam.evaluation import EvaluationError, ate, rpe, still_camera
 from slam.pipeline import FrameOutcome, PipelineResult
 from slam.trajectory_io import Trajectory, write_tum
 from slam.types import SlamError
@@ -52,6 +52,7 @@ def evaluate(gt: Trajectory | None, est: Trajectory) -> dict[str, Any]:
         span_s = (est.stamps_ns[-1] - est.stamps_ns[0]) / 1e9 if len(est) else 0.0
         if span_s > 1.2:
             out["rpe_second"] = rpe(gt, est, 1.0, "seconds").as_dict()
+        out["still_camera"] = still_camera(gt, est.stamps_ns)  # what a camera that never moves scores
     except EvaluationError as e:
         out["evaluation_error"] = str(e)
     return out

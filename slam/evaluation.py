@@ -19,6 +19,7 @@ Every function is pure: inputs are never modified, results are new objects.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
+from decimal import Decimal
 from typing import Literal
 
 import numpy as np
@@ -80,26 +81,31 @@ class ErrorStatistics:
 # -- association ----------------------------------------------------------------------------------
 
 
-def _nearest_unique(short_ns: np.ndarray, long_ns: np.ndarray, max_diff_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    """For each stamp in ``short_ns`` the nearest one in sorted ``long_ns`` within ``max_diff_ns``.
+def _seconds(stamps_ns: np.ndarray) -> npt.NDArray[np.float64]:
+    """Stamps as float seconds, each the double nearest its exact value: the number evo reads from
+    the same text (the association below compares differences of these, as evo does)."""
+    return np.array([float(Decimal(int(t)).scaleb(-9)) for t in stamps_ns], dtype=np.float64)
 
-    Ties go to the earlier stamp. When two short stamps pick the same long one,
-    only the closer pair is kept, so the association is one-to-one.
+
+def _nearest(short_s: np.ndarray, long_s: np.ndarray, max_diff_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each stamp in ``short_s`` the nearest one in sorted ``long_s`` within ``max_diff_s``
+    (float seconds), chosen step by step as evo's ``matching_time_indices`` chooses it.
+
+    Ties go to the earlier stamp, and two short stamps may share a partner. Among repeated long
+    stamps, a short stamp below them pairs with the first of them and one at or above them with
+    the last (at the very end of ``long_s``, as evo does, one equal to them with the first).
     """
-    if len(short_ns) == 0 or len(long_ns) == 0:
+    n = len(long_s)
+    if len(short_s) == 0 or n == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    above = np.searchsorted(long_ns, short_ns, side="right")
-    lo = np.clip(above - 1, 0, len(long_ns) - 1)
-    hi = np.clip(above, 0, len(long_ns) - 1)
-    d_lo = np.abs(short_ns - long_ns[lo])
-    d_hi = np.abs(long_ns[hi] - short_ns)
-    best = np.where(d_hi < d_lo, hi, lo)
-    diff = np.minimum(d_lo, d_hi)
-    ok = np.flatnonzero(diff <= max_diff_ns)
-    # One-to-one: among short stamps sharing a partner keep the smallest difference (then the earliest).
-    order = ok[np.lexsort((ok, diff[ok], best[ok]))]
-    _, first = np.unique(best[order], return_index=True)
-    keep = np.sort(order[first])
+    in_range = (short_s >= long_s[0] - max_diff_s) & (short_s <= long_s[-1] + max_diff_s)
+    upper = np.minimum(np.searchsorted(long_s, short_s, side="right"), n - 1)  # evo clamps to the last
+    d_upper = long_s[upper] - short_s  # negative when clamped past the last stamp
+    d_lower = np.where(upper > 0, short_s - long_s[np.maximum(upper - 1, 0)], np.inf)
+    take_upper = in_range & (d_upper <= max_diff_s) & (d_upper < d_lower)
+    take_lower = in_range & ~take_upper & (d_lower <= max_diff_s) & (d_lower <= d_upper)
+    keep = np.flatnonzero(take_upper | take_lower)
+    best = np.where(take_upper, upper, upper - 1)
     return keep.astype(np.int64), best[keep].astype(np.int64)
 
 
@@ -111,13 +117,13 @@ def associate_indices(
         raise EvaluationError(f"max_diff_s must be a non-negative number of seconds, got {max_diff_s}")
     if not np.isfinite(offset_s):
         raise EvaluationError(f"offset_s must be a finite number of seconds, got {offset_s}")
-    max_diff_ns = int(round(max_diff_s * 1e9))
-    est_ns = est.stamps_ns + np.int64(round(offset_s * 1e9))
-    # Walk the sparser trajectory so none of its poses is lost (on equal length: the estimate).
+    ref_s, est_s = _seconds(ref.stamps_ns), _seconds(est.stamps_ns)
+    # Walk the sparser trajectory so none of its poses is lost (on equal length: the estimate);
+    # evo shifts the longer one's stamps by the offset.
     if len(est) > len(ref):
-        ref_idx, est_idx = _nearest_unique(ref.stamps_ns, est_ns, max_diff_ns)
+        ref_idx, est_idx = _nearest(ref_s, est_s + offset_s, max_diff_s)
     else:
-        est_idx, ref_idx = _nearest_unique(est_ns, ref.stamps_ns, max_diff_ns)
+        est_idx, ref_idx = _nearest(est_s, ref_s - offset_s, max_diff_s)
     if len(ref_idx) == 0:
         raise EvaluationError(
             f"no stamps of the estimate ({len(est)} poses) lie within {max_diff_s} s of a reference stamp "
@@ -134,10 +140,9 @@ def associate(
 
     Each pose of the trajectory with fewer poses is paired with the pose of the
     other whose stamp is nearest (``est`` stamps shifted by ``offset_s``), if
-    that is at most ``max_diff_s`` away. Pairs are unique: if two poses would
-    share a partner, the closer pair wins (evo keeps both; on real data with
-    ``max_diff_s`` below half the frame period the two never differ). Both
-    results keep their own stamps.
+    that is at most ``max_diff_s`` away, as evo associates them: two poses may share a
+    partner, and repeated stamps (TUM's ground-truth files have them) are paired like any
+    other. Both results keep their own stamps.
     """
     ref_idx, est_idx = associate_indices(ref, est, max_diff_s, offset_s)
     return ref.select(ref_idx), est.select(est_idx)
@@ -463,3 +468,28 @@ def rpe(
         delta_unit=delta_unit,
         alignment=alignment,
     )
+
+
+# -- what doing nothing scores --------------------------------------------------------------------
+
+
+def still_camera(ref: Trajectory, stamps_ns: npt.ArrayLike, max_diff_s: float = 0.01) -> dict[str, float]:
+    """The trivial baseline of a sequence: the errors of a camera reported as never moving at
+    the frames' ``stamps_ns``, against which an estimate's figures are to be read.
+
+    ``ate_rmse_m``: the RMS of the true positions about their mean (an SE(3)-aligned ATE of a
+    constant pose); ``rpe_frame_m`` / ``rpe_frame_deg``: the RMS of the true motion from frame
+    to frame (its RPE per frame), ``rpe_second_m`` / ``rpe_second_deg`` the same over 1 s when
+    the frames span more than 1.2 s.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    still = Trajectory(stamps, np.tile(np.eye(4), (len(stamps), 1, 1)))
+    ref_m, _ = associate(ref, still, max_diff_s)
+    p = ref_m.positions
+    out = {"ate_rmse_m": float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))))}
+    r = rpe(ref, still, 1, "frames", max_diff_s=max_diff_s)
+    out.update(rpe_frame_m=r.rmse, rpe_frame_deg=r.rotation.rmse)
+    if len(stamps) and (stamps[-1] - stamps[0]) / 1e9 > 1.2:
+        r = rpe(ref, still, 1.0, "seconds", max_diff_s=max_diff_s)
+        out.update(rpe_second_m=r.rmse, rpe_second_deg=r.rotation.rmse)
+    return out

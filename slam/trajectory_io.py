@@ -48,7 +48,9 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 class Trajectory:
     """Poses of the camera in the world over time.
 
-    stamps_ns: (N,) int64 nanoseconds, strictly increasing.
+    stamps_ns: (N,) int64 nanoseconds, never decreasing. A stamp may repeat: the TUM benchmark's
+               own ground-truth files hold consecutive lines with one stamp and two slightly
+               different poses (evo reads them, and so does this class).
     poses:     (N, 4, 4) float64, each ``T_world_camera`` (rigid: orthonormal rotation).
 
     Both arrays are read-only copies; every method returns a new trajectory.
@@ -78,11 +80,11 @@ class Trajectory:
             )
         if len(stamps) > 1:
             steps = np.diff(stamps)
-            if (steps <= 0).any():
-                i = int(np.argmax(steps <= 0))
+            if (steps < 0).any():
+                i = int(np.argmax(steps < 0))
                 raise TrajectoryFormatError(
-                    f"trajectory stamps must be strictly increasing, but stamp {i + 1} ({stamps[i + 1]} ns) "
-                    f"does not follow stamp {i} ({stamps[i]} ns); sort the samples and drop duplicates"
+                    f"trajectory stamps must be increasing, but stamp {i + 1} ({stamps[i + 1]} ns) "
+                    f"is before stamp {i} ({stamps[i]} ns); sort the samples by time"
                 )
         object.__setattr__(self, "stamps_ns", _readonly(stamps))
         object.__setattr__(self, "poses", _readonly(poses))
@@ -161,7 +163,7 @@ class Trajectory:
         return Trajectory(self.stamps_ns[s], self.poses[s])
 
     def select(self, indices: Sequence[int] | npt.NDArray[np.integer]) -> "Trajectory":
-        """Poses at increasing ``indices``, as a new trajectory."""
+        """Poses at non-decreasing ``indices`` (one may repeat), as a new trajectory."""
         idx = np.asarray(indices, dtype=np.int64)
         return Trajectory(self.stamps_ns[idx], self.poses[idx])
 
@@ -242,10 +244,10 @@ def parse_tum(text: str, source: str = "<text>") -> Trajectory:
             raise TrajectoryFormatError(
                 f"line {number} of {source}: quaternion qx qy qz qw is zero and describes no rotation"
             )
-        if stamps and stamp <= stamps[-1]:
+        if stamps and stamp < stamps[-1]:  # a repeated stamp is kept, as evo keeps it
             raise TrajectoryFormatError(
-                f"line {number} of {source}: timestamp {tokens[0][:60]} is not after the previous line "
-                f"{lines[-1]} ({_format_stamp(stamps[-1])}); TUM trajectories must be sorted by time without duplicates"
+                f"line {number} of {source}: timestamp {tokens[0][:60]} is before the previous line "
+                f"{lines[-1]} ({_format_stamp(stamps[-1])}); TUM trajectories must be sorted by time"
             )
         stamps.append(stamp)
         rows.append(values)

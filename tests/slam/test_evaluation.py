@@ -23,6 +23,7 @@ from slam.evaluation import (
     rpe_pairs,
     umeyama_alignment,
 )
+from slam.evaluation import _nearest, _seconds
 from slam.trajectory_io import Trajectory, read_tum
 
 EVO_TOL_M = 1e-6
@@ -101,12 +102,39 @@ def test_associate_nearest_within_max_diff_and_offset() -> None:
         associate(ref, est, max_diff_s=0.0001, offset_s=5.0)
 
 
-def test_associate_is_one_to_one() -> None:
+def test_associate_walks_the_sparser_trajectory() -> None:
     ref = Trajectory(np.array([0, 100], dtype=np.int64) * 1_000_000, np.tile(np.eye(4), (2, 1, 1)))
     est = Trajectory(np.array([-3, 2, 99], dtype=np.int64) * 1_000_000, np.tile(np.eye(4), (3, 1, 1)))
     ref_idx, est_idx = associate_indices(ref, est, max_diff_s=0.01)
-    # Both -3 ms and 2 ms are nearest to 0 ms; only the closer (2 ms) keeps it.
+    # each of ref's two poses takes its nearest estimate: 2 ms (not -3 ms) for 0 ms
     assert list(zip(ref_idx.tolist(), est_idx.tolist())) == [(0, 1), (1, 2)]
+
+
+def test_associate_lets_two_poses_share_a_partner_as_evo_does() -> None:
+    sync = pytest.importorskip("evo.core.sync", reason="evo is a test extra: pip install -e .[test]")
+    ref = Trajectory(np.array([0, 4, 100], dtype=np.int64) * 1_000_000, np.tile(np.eye(4), (3, 1, 1)))
+    est = Trajectory(np.array([2, 50, 60, 99], dtype=np.int64) * 1_000_000, np.tile(np.eye(4), (4, 1, 1)))
+    ref_idx, est_idx = associate_indices(ref, est, max_diff_s=0.01)
+    assert list(zip(ref_idx.tolist(), est_idx.tolist())) == [(0, 0), (1, 0), (2, 3)]
+    a, b = sync.matching_time_indices(ref.stamps_s, est.stamps_s, 0.01)
+    assert (list(a), list(b)) == (ref_idx.tolist(), est_idx.tolist())
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    short=st.lists(st.integers(-20, 80), min_size=1, max_size=12),
+    long=st.lists(st.integers(0, 60), min_size=1, max_size=12),
+)
+def test_association_is_evos_with_repeated_and_tied_stamps(short: list[int], long: list[int]) -> None:
+    """Every choice evo's ``matching_time_indices`` makes, ties and repeated stamps included."""
+    sync = pytest.importorskip("evo.core.sync", reason="evo is a test extra: pip install -e .[test]")
+    base = 1_305_031_102 * 1_000_000_000  # a TUM-sized stamp, where float seconds round
+    s = np.sort(np.array(short, dtype=np.int64)) * 1_000_000 + base
+    g = np.sort(np.array(long, dtype=np.int64)) * 1_000_000 + base
+    s_s, g_s = _seconds(s), _seconds(g)
+    mine = _nearest(s_s, g_s, 0.01)
+    a, b = sync.matching_time_indices(s_s, g_s, 0.01)
+    assert (mine[0].tolist(), mine[1].tolist()) == (list(a), list(b))
 
 
 # -- Umeyama alignment ----------------------------------------------------------------------------
@@ -339,3 +367,57 @@ def test_rpe_per_second_on_real_data(fr1_xyz) -> None:
     Q = np.linalg.inv(ref_m.poses[i]) @ ref_m.poses[j]
     P = np.linalg.inv(est_m.poses[i]) @ est_m.poses[j]
     assert result.errors[0] == pytest.approx(np.linalg.norm((np.linalg.inv(Q) @ P)[:3, 3]), abs=1e-12)
+
+
+# -- repeated stamps, as the benchmark's own ground-truth files have them -----------------------------
+
+
+def _with_repeated_stamps(gt: Path, out: Path, every: int = 7) -> int:
+    """A copy of a TUM ground truth in which every ``every``-th line is followed by a second line
+    with the same stamp and a pose 2 mm and 0.1 deg away (the motion-capture system's doubles)."""
+    lines, repeated = [], 0
+    rng = np.random.default_rng(3)
+    for i, line in enumerate(l for l in gt.read_text().splitlines() if l.strip() and not l.startswith("#")):
+        lines.append(line)
+        if i % every == 3:
+            v = [float(x) for x in line.split()[1:]]
+            t = np.array(v[:3]) + rng.normal(scale=0.002, size=3)
+            q = (Rotation.from_quat(v[3:]) * Rotation.from_rotvec(rng.normal(size=3) * np.radians(0.1) / np.sqrt(3))).as_quat()
+            lines.append(" ".join([line.split()[0], *(f"{x:.6f}" for x in (*t, *q))]))
+            repeated += 1
+    out.write_text("# timestamp tx ty tz qx qy qz qw\n" + "\n".join(lines) + "\n")
+    return repeated
+
+
+def test_repeated_ground_truth_stamps_are_read_and_scored_as_evo_does(tmp_path: Path) -> None:
+    """``fusemap eval ate`` on a ground truth with repeated stamps equals ``evo_ape tum GT EST -a``."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    evo_ape = Path(sys.executable).with_name("evo_ape")
+    if not evo_ape.exists():
+        evo_ape = Path(shutil.which("evo_ape") or "")
+    if not evo_ape.is_file():
+        pytest.skip("evo_ape not installed (a test extra: pip install -e .[test])")
+    gt_src, est = fr1_xyz_paths()
+    gt = tmp_path / "groundtruth.txt"
+    assert _with_repeated_stamps(gt_src, gt) > 100
+    ref = read_tum(gt)
+    assert (np.diff(ref.stamps_ns) == 0).sum() > 100  # read, repeats kept
+    fusemap = Path(sys.executable).with_name("fusemap")
+    ours = json.loads(subprocess.run([str(fusemap), "eval", "ate", str(gt), str(est), "--json"],
+                                     check=True, capture_output=True, text=True).stdout)
+    r = subprocess.run([str(evo_ape), "tum", str(gt), str(est), "-a"], check=True, capture_output=True, text=True)
+    theirs = {l.split()[0]: float(l.split()[1]) for l in r.stdout.splitlines() if len(l.split()) == 2
+              and l.split()[0] in ("rmse", "mean", "max")}
+    for key in ("rmse", "mean", "max"):
+        assert ours[key] == pytest.approx(theirs[key], abs=1e-6), key
+    # the same for the estimate walking the ground truth (a ground truth sparser than the estimate)
+    sparse = tmp_path / "sparse_gt.txt"
+    kept = [l for l in gt.read_text().splitlines() if not l.startswith("#")][::40]
+    sparse.write_text("\n".join(kept) + "\n")
+    a = ate(read_tum(sparse), read_tum(est)).rmse
+    r = subprocess.run([str(evo_ape), "tum", str(sparse), str(est), "-a"], check=True, capture_output=True, text=True)
+    assert a == pytest.approx(float(next(l.split()[1] for l in r.stdout.splitlines() if l.strip().startswith("rmse"))), abs=1e-6)

@@ -101,8 +101,8 @@ def test_comments_blank_lines_and_comma_separators_are_accepted() -> None:
         ("abc 0 0 0 0 0 0 1\n", "line 1 of bad.txt: the timestamp 'abc' is not a finite number"),
         ("nan 0 0 0 0 0 0 1\n", "line 1 of bad.txt: the timestamp 'nan' is not a finite number"),
         ("1 0 x 0 0 0 0 1\n", "line 1 of bad.txt: timestamp tx ty tz qx qy qz qw must all be numbers"),
-        ("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "line 2 of bad.txt: timestamp 1 is not after the previous line 1"),
-        ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "line 2 of bad.txt: timestamp 1 is not after"),
+        ("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "line 2 of bad.txt: timestamp 1 is before the previous line 1"),
+        ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n1.5 0 0 0 0 0 0 1\n", "line 4 of bad.txt: timestamp 1.5 is before"),
         ("# only a comment\n", "bad.txt holds no poses"),
     ],
 )
@@ -128,7 +128,7 @@ def test_bad_file_on_disk_names_the_file(tmp_path: Path) -> None:
 
 def test_trajectory_rejects_bad_arrays() -> None:
     poses = np.tile(np.eye(4), (3, 1, 1))
-    with pytest.raises(TrajectoryFormatError, match="strictly increasing"):
+    with pytest.raises(TrajectoryFormatError, match="must be increasing"):
         Trajectory(np.array([0, 2, 1]), poses)
     with pytest.raises(TrajectoryFormatError, match="shape \\(3, 4, 4\\)"):
         Trajectory(np.array([0, 1, 2]), poses[:2])
@@ -192,3 +192,18 @@ def test_text_round_trip_property(stamps: list[int], seed: int) -> None:
     np.testing.assert_array_equal(back.stamps_ns, traj.stamps_ns)
     np.testing.assert_array_equal(back.positions, traj.positions)
     np.testing.assert_allclose(back.poses[:, :3, :3], traj.poses[:, :3, :3], rtol=0, atol=1e-14)
+
+
+def test_repeated_stamps_are_kept_as_in_tum_ground_truth() -> None:
+    """The benchmark's motion-capture files repeat a stamp on two consecutive lines with two poses."""
+    text = (
+        "1305031102.1753 1.0 0 0 0 0 0 1\n"
+        "1305031102.1853 1.1 0 0 0 0 0 1\n"
+        "1305031102.1853 1.2 0 0 0 0 0 1\n"
+        "1305031102.1953 1.3 0 0 0 0 0 1\n"
+    )
+    traj = parse_tum(text, source="gt.txt")
+    assert len(traj) == 4
+    assert traj.stamps_ns[1] == traj.stamps_ns[2]
+    np.testing.assert_allclose(traj.positions[:, 0], [1.0, 1.1, 1.2, 1.3])
+    assert parse_tum(format_tum(traj)).stamps_ns.tolist() == traj.stamps_ns.tolist()  # and written back
