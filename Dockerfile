@@ -1,38 +1,46 @@
 # fusemap appliance image for a GPU robot PC (NVIDIA Container Toolkit); the CPU path works without a GPU.
-FROM nvidia/cuda:12.6.3-runtime-ubuntu22.04
+# Two stages: the build stage makes the virtualenv; the runtime stage carries it and no build tools.
+FROM nvidia/cuda:12.6.3-runtime-ubuntu22.04 AS build
 
-ENV DEBIAN_FRONTEND=noninteractive \
-    PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1
-
-# Python 3.11 and the system libraries Open3D needs (libusb, libGL, libgomp).
+ENV DEBIAN_FRONTEND=noninteractive PIP_NO_CACHE_DIR=1 PYTHONDONTWRITEBYTECODE=1
 RUN apt-get update \
  && apt-get install -y --no-install-recommends software-properties-common \
  && add-apt-repository -y ppa:deadsnakes/ppa \
  && apt-get update \
- && apt-get install -y --no-install-recommends \
-      python3.11 python3.11-venv libusb-1.0-0 libgl1 libgomp1 libglib2.0-0 \
+ && apt-get install -y --no-install-recommends python3.11 python3.11-venv python3.11-dev build-essential \
  && rm -rf /var/lib/apt/lists/*
-
-WORKDIR /opt/fusemap
 RUN python3.11 -m venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH
-
-# Dependencies first (cached layer), then the project itself.
+WORKDIR /src
+# Dependencies first (a cached layer while only the code changes), then the project itself.
 COPY pyproject.toml README.md ./
 COPY slam ./slam
 COPY drivers ./drivers
 COPY app ./app
 COPY web ./web
-RUN pip install --no-cache-dir . \
- && python -c "import open3d, slam, drivers, app"
+RUN pip install --no-cache-dir '.[ray]'
 
-RUN useradd --create-home --uid 1000 fusemap && mkdir -p /data && chown fusemap /data
+FROM nvidia/cuda:12.6.3-runtime-ubuntu22.04 AS runtime
+
+ENV DEBIAN_FRONTEND=noninteractive PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
+# Python 3.11 and the libraries Open3D needs at run time (libusb, libGL, libgomp); no compilers.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends software-properties-common \
+ && add-apt-repository -y ppa:deadsnakes/ppa \
+ && apt-get update \
+ && apt-get install -y --no-install-recommends python3.11 libusb-1.0-0 libgl1 libgomp1 libglib2.0-0 \
+ && apt-get purge -y software-properties-common && apt-get autoremove -y \
+ && rm -rf /var/lib/apt/lists/*
+COPY --from=build /opt/venv /opt/venv
+ENV PATH=/opt/venv/bin:$PATH FUSEMAP_DEVICE=CUDA:0 FUSEMAP_DATA_DIR=/data
+RUN python -c "import open3d, slam, drivers, app, web" \
+ && useradd --create-home --uid 1000 fusemap && mkdir -p /data && chown fusemap /data
 USER 1000
 VOLUME ["/data"]
-ENV FUSEMAP_DEVICE=CUDA:0
-
-# Until the service lands the image runs the mapping CLI: simulate a robot and map it.
+# 8000: REST API, events, ingest and the operator page; 8080: the live 3D view.
+EXPOSE 8000 8080
+HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
+  CMD ["python", "-c", "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status != 200)"]
+# The token comes from the environment (FUSEMAP_TOKEN); without one the service makes one in /data/token.
 ENTRYPOINT ["fusemap"]
-CMD ["--help"]
+CMD ["serve", "--host", "0.0.0.0", "--port", "8000", "--viewer-port", "8080", "--data-dir", "/data"]
