@@ -99,6 +99,8 @@ class LoopCloser:
         self._last_T: npt.NDArray[np.float64] | None = None
         self._break_odometry = False  # the next keyframe starts a new odometry chain (after relocalization)
         self._reloc: Match | None = None
+        self._pose_covariance: npt.NDArray[np.float64] | None = None
+        self._kf_covariance: dict[int, npt.NDArray[np.float64] | None] = {}
         self._pending: list[tuple[Keyframe, Keyframe, Match, npt.NDArray[np.float64]]] = []
         self.optimisations = 0
 
@@ -130,9 +132,15 @@ class LoopCloser:
     # -- per frame ----------------------------------------------------------------------------------
     def after_integration(
         self, index: int, frame: RgbdFrame, depth: o3d.t.geometry.Image, colour: o3d.t.geometry.Image,
-        T_odom_camera: npt.NDArray[np.float64],
+        T_odom_camera: npt.NDArray[np.float64], pose_covariance: npt.NDArray[np.float64] | None = None,
     ) -> LoopClosure | None:
-        """Book-keeping after ``frame`` (prepared) was integrated at ``T_odom_camera``; the loop accepted now, if any."""
+        """Book-keeping after ``frame`` (prepared) was integrated at ``T_odom_camera``; the loop accepted now, if any.
+
+        ``pose_covariance``: (6, 6) covariance of the pose the fusion filter gave the frame, world-frame
+        (dp, dtheta) of its base, where a rig with wheels and IMU exists; odometry edges then carry
+        the filter's information instead of the point clouds'.
+        """
+        self._pose_covariance = None if pose_covariance is None else np.asarray(pose_covariance, dtype=np.float64)
         T = np.asarray(T_odom_camera, dtype=np.float64)
         if self._last_T is not None and not self._break_odometry:
             self._travelled += float(np.linalg.norm(T[:3, 3] - self._last_T[:3, 3]))
@@ -142,8 +150,10 @@ class LoopCloser:
         last = self.keyframes[-1] if self.keyframes else None
         closed = None
         if self._break_odometry or self.selector.is_keyframe(last, T, self._since_kf, depth_m, frame.intrinsics):
-            in_active = sum(1 for k in self.keyframes if k.submap_id == self.map.active.id)
-            if self.keyframes and (in_active >= self.cfg.submap_keyframes or self._reloc is not None):
+            in_active = [k for k in self.keyframes if k.submap_id == self.map.active.id]
+            full = (len(in_active) >= self.cfg.submap_keyframes
+                    and self._travelled - in_active[0].travelled_m >= self.cfg.submap_distance_m) if in_active else False
+            if self.keyframes and (full or self._reloc is not None):
                 # a new submap anchored at this keyframe, seeded with the last frames so that
                 # tracking has a model at once
                 self.map.start_submap(len(self.keyframes), self.correction())
@@ -179,10 +189,28 @@ class LoopCloser:
         self.graph.add_node(C @ kf.T_odom_camera)
         if prev is not None and not self._break_odometry:
             T_ij = np.linalg.inv(prev.T_odom_camera) @ kf.T_odom_camera
-            info = self.recognizer.odometry_information(prev, kf, T_ij) * INFORMATION_SCALE
+            info = self._filter_information(prev, kf)
+            if info is None:
+                info = self.recognizer.odometry_information(prev, kf, T_ij) * INFORMATION_SCALE
             self.graph.add_edge(Edge(prev.id, kf.id, T_ij, _regularised(info), "odometry"))
         self._break_odometry = False
         self.map.active.add_camera(kf.T_odom_camera[:3, 3])
+        self._kf_covariance[kf.id] = self._pose_covariance
+
+    def _filter_information(self, prev: Keyframe, kf: Keyframe) -> npt.NDArray[np.float64] | None:
+        """Information of the relative pose prev -> kf from the growth of the filter's pose covariance
+        between them (a random walk's increment), in prev's camera frame, order (rot, trans)."""
+        Pi, Pj = self._kf_covariance.get(prev.id), self._kf_covariance.get(kf.id)
+        if Pi is None or Pj is None:
+            return None
+        D = 0.5 * ((Pj - Pi) + (Pj - Pi).T)
+        w, V = np.linalg.eigh(D)
+        D = (V * np.maximum(w, 1e-10)) @ V.T  # at least (10 micro)^2 per direction
+        R = prev.T_odom_camera[:3, :3].T
+        A = np.zeros((6, 6))
+        A[:3, 3:] = R  # rotation error (world dtheta) -> camera i, first
+        A[3:, :3] = R  # translation error (world dp) -> camera i
+        return np.linalg.inv(A @ D @ A.T)
 
     # -- loops --------------------------------------------------------------------------------------
     def _candidates(self, kf: Keyframe) -> list[Keyframe]:

@@ -211,7 +211,7 @@ class MappingPipeline:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
         if self.loop is not None:
             if result.status != "lost" or relocalized:
-                closed = self.loop.after_integration(index, f, depth, colour, T)
+                closed = self.loop.after_integration(index, f, depth, colour, T, self._prior_pose_covariance())
             T = self.loop.world_pose(T)
         self._count += 1
         # seconds per stage of this frame: (1) prepare, (2-3) predict and track, (4) fuse, (5) integrate
@@ -247,6 +247,11 @@ class MappingPipeline:
             result.outcomes = self.corrected(result.outcomes)
         result.seconds = time.perf_counter() - t0
         return result
+
+    def _prior_pose_covariance(self) -> npt.NDArray[np.float64] | None:
+        """(6, 6) world-frame covariance of the fusion filter's base pose, where the prior is a filter."""
+        P = getattr(getattr(self.prior, "filter", None), "P", None)
+        return None if P is None else np.array(P, dtype=np.float64)[:6, :6]
 
     def corrected(self, outcomes: Sequence[FrameOutcome]) -> list[FrameOutcome]:
         """The outcomes with the poses the pose graph now gives their frames (unchanged without loop closure)."""

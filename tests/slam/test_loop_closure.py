@@ -131,7 +131,7 @@ def test_verification_refuses_frames_of_different_places(fr1_desk9, threedmatch5
 def test_pipeline_with_loop_closure_maps_real_frames_as_well_without_false_loops(fr1_desk9):
     src = TumFolderSource.open(fr1_desk9)
     base = EngineConfig(tracking=TrackingConfig(scale=0.5))
-    lc = base.model_copy(update={"loop_closure": LoopClosureConfig(enabled=True, submap_keyframes=2, keyframe_frames=2, min_separation_frames=3)})
+    lc = base.model_copy(update={"loop_closure": LoopClosureConfig(enabled=True, submap_keyframes=2, submap_distance_m=0.0, keyframe_frames=2, min_separation_frames=3)})
     runs = {}
     for name, cfg in (("off", base), ("on", lc)):
         p = MappingPipeline.from_config(src.intrinsics, cfg)

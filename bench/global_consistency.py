@@ -1,0 +1,253 @@
+"""Global consistency on the simulated loop: loop closure against none, drift at the return, doubled
+walls, the pose-graph optimisers side by side, relocalization after a gap, memory over laps.
+
+    .venv/bin/fusemap simulate loop --seed 3 --scale 0.5 --fps 15 --out bench/results/tmp/loop_s3
+    nice -n 10 .venv/bin/python bench/global_consistency.py loop bench/results/tmp/loop_s3
+    nice -n 10 .venv/bin/python bench/global_consistency.py laps bench/results/tmp/loop_s3 --laps 3 --budget-mb 400
+    nice -n 10 .venv/bin/python bench/global_consistency.py gap bench/results/tmp/lab_s1 --gap 30
+    .venv/bin/python bench/global_consistency.py report
+
+Each part writes ``bench/results/global_<part>.json``; ``report`` writes ``bench/results/global.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.runs import build_run  # noqa: E402
+from app.settings import load_settings  # noqa: E402
+from drivers.registry import open_source  # noqa: E402
+from slam.evaluation import associate, ate  # noqa: E402
+from slam.pose_graph import PoseGraph  # noqa: E402
+from slam.trajectory_io import Trajectory  # noqa: E402
+
+RESULTS = ROOT / "bench" / "results"
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+class Repeated:
+    """A recording played ``laps`` times in a row (a loop ends where it starts), stamps continued."""
+
+    def __init__(self, source, laps: int, drop: tuple[int, int] | None = None) -> None:
+        self.source, self.laps, self.drop = source, laps, drop
+        self.intrinsics = source.intrinsics
+        self.name = getattr(source, "name", "source")
+        frames = list(iter(source)) if laps > 1 else None
+        self._frames = frames
+        gt = source.groundtruth()
+        self._span = int(gt.stamps_ns[-1] - gt.stamps_ns[0]) + int(1e9 / 15) if gt is not None else 0
+
+    def rig(self):
+        return self.source.rig()
+
+    def __len__(self) -> int:
+        n = len(self.source) * self.laps
+        return n - (self.drop[1] - self.drop[0] if self.drop else 0)
+
+    def __iter__(self):
+        k = 0
+        for lap in range(self.laps):
+            for f in (self._frames if self._frames is not None else self.source):
+                if self.drop and self.drop[0] <= k < self.drop[1]:
+                    k += 1
+                    continue
+                yield replace(f, index=k, stamp_ns=f.stamp_ns + lap * self._span)
+                k += 1
+
+    def groundtruth(self) -> Trajectory | None:
+        gt = self.source.groundtruth()
+        if gt is None or self.laps == 1:
+            return gt
+        st = np.concatenate([gt.stamps_ns + lap * self._span for lap in range(self.laps)])
+        return Trajectory(st, np.concatenate([gt.poses] * self.laps))
+
+
+def map_once(src_dir: Path, loop: bool, laps: int = 1, budget_mb: float = 0.0, backend: str = "open3d",
+             drop: tuple[int, int] | None = None) -> dict:
+    source = Repeated(open_source(str(src_dir)), laps, drop)
+    lc = {"enabled": loop, "memory_budget_mb": budget_mb, "backend": backend}
+    settings = load_settings(None, {"loop_closure": lc})
+    run = build_run(source, settings, "visual")
+    pipeline = run.pipeline
+    n_lap = len(source.source)
+    per_frame: list[tuple[int, float, float]] = []
+    t_last = [time.perf_counter()]
+
+    def on_frame(o) -> None:
+        t = time.perf_counter()
+        per_frame.append((o.index, t - t_last[0], rss_mb()))
+        t_last[0] = t
+
+    t0 = time.perf_counter()
+    result = pipeline.run(source, (), (), (), on_frame)
+    seconds = time.perf_counter() - t0
+    gt = source.groundtruth()
+    est = Trajectory(result.stamps_ns(), result.poses())
+    out: dict = {"loop_closure": loop, "laps": laps, "budget_mb": budget_mb, "backend": backend, "frames": result.frames,
+                 "seconds": round(seconds, 1), "fps": round(result.frames / seconds, 3), "lost_frames": result.lost_frames,
+                 "ate_rmse_m": round(ate(gt, est).rmse, 5)}
+    g, e = associate(gt, est, max_diff_s=0.02)
+    out["end_to_start_drift_m"] = round(_drift(g.poses[0], g.poses[n_lap - 1 if laps == 1 else -1], e.poses[0],
+                                               e.poses[n_lap - 1 if laps == 1 else -1]), 5)
+    per_lap = []
+    for lap in range(laps):
+        rows = [r for r in per_frame if lap * n_lap <= r[0] < (lap + 1) * n_lap]
+        if rows:
+            per_lap.append({"lap": lap + 1, "ms_per_frame": round(1000 * float(np.mean([r[1] for r in rows])), 1),
+                            "rss_mb_end": round(rows[-1][2], 1), "rss_mb_max": round(max(r[2] for r in rows), 1)})
+    out["per_lap"] = per_lap
+    out["peak_rss_mb"] = round(max(r[2] for r in per_frame), 1)
+    if drop:
+        after = [o for o in result.outcomes if o.index >= drop[1]]
+        resumed = next((o.index for o in after if o.tracking.status != "lost"), None)
+        out["gap"] = list(drop)
+        out["resumed_at"] = resumed
+        out["frames_to_resume"] = None if resumed is None else resumed - drop[1]
+        ea = Trajectory(np.array([o.stamp_ns for o in after]), np.array([o.T_world_camera for o in after]))
+        ga, eb = associate(gt, ea, max_diff_s=0.02)
+        # the poses after the gap, in the frame the whole run was aligned in
+        A = ate(gt, est).as_dict().get("T_ref_est")
+        A = np.eye(4) if A is None else np.asarray(A)
+        err = [np.linalg.norm(p[:3, 3] - (A @ q)[:3, 3]) for p, q in zip(ga.poses, eb.poses)]
+        out["ate_after_gap_m"] = round(float(np.sqrt(np.mean(np.square(err)))), 5)
+    if pipeline.loop is not None:
+        s = pipeline.loop.summary()
+        out["loop_closures"] = {k: v for k, v in s.items() if k != "closures"}
+        out["closures"] = s["closures"]
+        out["walls"] = doubled_walls(pipeline)
+        out["optimisers"] = compare_optimisers(pipeline, gt)
+        pipeline.map.close()
+    return out
+
+
+def _drift(g0, g1, e0, e1) -> float:
+    """Translation error of the estimate's start-to-end motion against the truth's."""
+    E = np.linalg.inv(np.linalg.inv(g0) @ g1) @ (np.linalg.inv(e0) @ e1)
+    return float(np.linalg.norm(E[:3, 3]))
+
+
+def doubled_walls(pipeline) -> dict:
+    """Distance between the first pass and the last pass over the start, in the meshes of the first
+    and last submaps: as placed by the pose graph, and where odometry alone put them."""
+    from scipy.spatial import cKDTree
+
+    sm = pipeline.map
+    first, last = sm.submaps[0], sm.submaps[-1]
+    voxel = sm.voxel_size_m
+    out = {"voxel_m": voxel}
+    for name, placed in (("corrected", True), ("odometry", False)):
+        keep = {s.id: s.T_world_odom.copy() for s in (first, last)}
+        if not placed:
+            first.T_world_odom, last.T_world_odom = np.eye(4), np.eye(4)
+        try:
+            a = sm.submap_mesh(first).vertex.positions.numpy()
+            b = sm.submap_mesh(last).vertex.positions.numpy()
+        finally:
+            first.T_world_odom, last.T_world_odom = keep[first.id], keep[last.id]
+        if len(a) == 0 or len(b) == 0:
+            continue
+        d, _ = cKDTree(a).query(b, distance_upper_bound=0.5)
+        d = d[np.isfinite(d)]  # the last pass's surface where the first pass has one nearby
+        if len(d):
+            out[name] = {"median_m": round(float(np.median(d)), 4), "p90_m": round(float(np.percentile(d, 90)), 4),
+                         "median_voxels": round(float(np.median(d)) / voxel, 2), "vertices": int(len(d))}
+    return out
+
+
+def compare_optimisers(pipeline, gt: Trajectory) -> dict:
+    """The run's final graph optimised again by each backend from the odometry poses; keyframe ATE."""
+    g0 = pipeline.loop.graph
+    kfs = pipeline.loop.keyframes
+    stamps = np.array([k.stamp_ns for k in kfs])
+    odo = [k.T_odom_camera for k in kfs]
+    out = {}
+    for backend in ("open3d", "gtsam"):
+        g = PoseGraph.from_arrays(g0.to_arrays(), backend)
+        g.poses = [T.copy() for T in odo]
+        t = time.perf_counter()
+        try:
+            poses = g.optimize()
+        except ImportError as e:
+            out[backend] = {"error": str(e)}
+            continue
+        dt = time.perf_counter() - t
+        out[backend] = {"seconds": round(dt, 3), "keyframe_ate_m": round(ate(gt, Trajectory(stamps, np.array(poses))).rmse, 5)}
+    out["odometry"] = {"keyframe_ate_m": round(ate(gt, Trajectory(stamps, np.array(odo))).rmse, 5)}
+    out["nodes"], out["edges"] = len(g0), len(g0.edges)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("part", choices=["loop", "laps", "gap", "report"])
+    ap.add_argument("source", nargs="?")
+    ap.add_argument("--laps", type=int, default=3)
+    ap.add_argument("--budget-mb", type=float, default=400.0)
+    ap.add_argument("--gap", type=int, default=30)
+    a = ap.parse_args()
+    cmd = "nice -n 10 .venv/bin/python bench/global_consistency.py " + " ".join(sys.argv[1:])
+    if a.part == "report":
+        return report()
+    src = Path(a.source)
+    if a.part == "loop":
+        res = {"command": cmd, "runs": [map_once(src, False), map_once(src, True)]}
+    elif a.part == "laps":
+        res = {"command": cmd, "runs": [map_once(src, True, a.laps, 0.0), map_once(src, True, a.laps, a.budget_mb)]}
+    else:
+        n = len(open_source(str(src)))
+        drop = (n // 2, n // 2 + a.gap)
+        res = {"command": cmd, "runs": [map_once(src, True), map_once(src, True, drop=drop)]}
+    path = RESULTS / f"global_{a.part}.json"
+    path.write_text(json.dumps(res, indent=2))
+    print(f"wrote {path}")
+
+
+def report() -> None:
+    lines = ["# Global consistency (loop closure, relocalization, bounded memory)", ""]
+    for part in ("loop", "gap", "laps"):
+        p = RESULTS / f"global_{part}.json"
+        if not p.is_file():
+            continue
+        d = json.loads(p.read_text())
+        lines += [f"## {part}", "", f"Command: `{d['command']}`", "", "| loop closure | laps | budget MB | frames | fps | lost | ATE m | end-to-start drift m | peak RSS MB | accepted | rejected |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in d["runs"]:
+            lc = r.get("loop_closures", {})
+            lines.append(f"| {'on' if r['loop_closure'] else 'off'} | {r['laps']} | {r['budget_mb']:g} | {r['frames']} | {r['fps']} | {r['lost_frames']} | "
+                         f"{r['ate_rmse_m']} | {r['end_to_start_drift_m']} | {r['peak_rss_mb']} | {lc.get('accepted', '-')} | {lc.get('rejected', '-')} |")
+        lines.append("")
+        for r in d["runs"]:
+            if "walls" in r:
+                lines.append(f"- walls at the return (laps {r['laps']}, budget {r['budget_mb']:g}): {json.dumps(r['walls'])}")
+            if "optimisers" in r:
+                lines.append(f"- optimisers on the final graph (laps {r['laps']}): {json.dumps(r['optimisers'])}")
+            if "gap" in r:
+                lines.append(f"- gap {r['gap']}: resumed at frame {r['resumed_at']} ({r['frames_to_resume']} frames after it), ATE after the gap {r['ate_after_gap_m']} m")
+            if len(r.get("per_lap", [])) > 1:
+                lines.append(f"- per lap (budget {r['budget_mb']:g} MB): " + "; ".join(
+                    f"lap {x['lap']}: {x['ms_per_frame']} ms/frame, RSS {x['rss_mb_end']} MB" for x in r["per_lap"]))
+        lines.append("")
+    out = RESULTS / "global.md"
+    out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
