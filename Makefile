@@ -1,7 +1,7 @@
 # fusemap: the two commands of the README.
-#   make demo   set up, simulate the robot in the lab world and map it (the main job)
+#   make demo   set up, then serve the operator page with the simulated robot mapping the corridor (the main job)
 #   make test   set up and run every test (Python suite, firmware host tests and cross build, lints)
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo offline test lint bench clean
 
 OUT ?= runs/demo
 
@@ -9,6 +9,10 @@ setup:
 	bash scripts/setup.sh
 
 demo: setup
+	.venv/bin/fusemap demo --data-dir $(OUT)/data
+
+# the scriptable offline path: simulate a run, then map the recording
+offline: setup
 	.venv/bin/fusemap simulate lab --out $(OUT)/lab --seed 1 --overwrite
 	.venv/bin/fusemap map $(OUT)/lab --out $(OUT)/map
 	@echo "mesh: $(OUT)/map/mesh.ply  trajectory: $(OUT)/map/trajectory.tum  summary: $(OUT)/map/summary.json"

@@ -43,7 +43,7 @@ wait_for_apt_lock() {
 # --- end apt lock wait
 
 # Open3D needs libusb, libGL and libgomp; the firmware build needs the ARM toolchain; QEMU runs it.
-PKGS=(libusb-1.0-0 libgl1 libgomp1 cmake gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
+PKGS=(libusb-1.0-0 libgl1 libgomp1 cmake gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm chromium curl)
 missing=()
 for p in "${PKGS[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
