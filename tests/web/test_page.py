@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = ROOT / "tests" / "artifacts"
 TOKEN = "page-test-token"
+WITH_VIEWER = {"test_start_and_stop_a_session_with_live_status"}  # the others block the 3D view's port
 FLAGS = [
     "--headless", "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
     "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -46,15 +47,19 @@ def _fusemap() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "app.cli"]
 
 
-def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.25):
-    """The predicate's first truthy value; fails naming ``what`` when it never comes."""
+def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.25, page=None):
+    """The predicate's first truthy value; fails naming ``what`` when it never comes. With ``page``
+    the pauses go through Playwright, which delivers the page's events (requests) meanwhile."""
     end = time.monotonic() + timeout_s
     last = None
     while time.monotonic() < end:
         last = predicate()
         if isinstance(last, np.ndarray) or last:
             return last
-        time.sleep(poll_s)
+        if page is not None:
+            page.wait_for_timeout(poll_s * 1000)
+        else:
+            time.sleep(poll_s)
     pytest.fail(f"{what} (last value {last!r})")
 
 
@@ -98,9 +103,13 @@ def browser():
 
 
 @pytest.fixture
-def page(browser):
+def page(browser, service, request):
     ctx = browser.new_context(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+    if request.node.name not in WITH_VIEWER:
+        # the software-WebGL view costs a CPU core; tests of other parts of the page leave it out
+        ctx.route(f"http://127.0.0.1:{service['viewer_port']}/**", lambda route: route.abort())
     pg = ctx.new_page()
+    pg.set_default_timeout(120_000)  # a loaded 2-core machine: waits are generous, never asserted
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
     yield pg
@@ -268,7 +277,7 @@ def test_upload_shows_progress_to_100_then_mesh_downloads_and_loads(page, servic
 
 def test_fusion_mode_changes_while_the_session_runs(page, service):
     sign_in(page, service)
-    sid = start(page, "sim://lab?seed=2", fusion="fused")
+    sid = start(page, "sim://corridor?seed=2", fusion="fused")
     page.get_by_test_id("state").filter(has_text="running").wait_for(timeout=60000)
     wait_frames(page, 2)
     before = service["api"].get(f"/sessions/{sid}/fusion").json()
@@ -280,11 +289,14 @@ def test_fusion_mode_changes_while_the_session_runs(page, service):
         page.get_by_test_id("fusion-apply").click()
     assert resp.value.status == 200, resp.value.text()
     page.get_by_test_id("fusion-state").filter(has_text=target).wait_for(timeout=10000)
-    assert service["api"].get(f"/sessions/{sid}/fusion").json()["mode"] == target
+    after = service["api"].get(f"/sessions/{sid}/fusion").json()
+    assert after["mode"] == target
     # a parameter out of its range is refused with the reason shown
-    ranges = before.get("ranges") or {}
-    if ranges:
-        name, (lo, hi) = next(iter(ranges.items()))
+    shown = {n: r for n, r in (after.get("ranges") or {}).items() if n in (after.get("params") or {})}
+    if shown:
+        name, (lo, hi) = next(iter(shown.items()))
+        s = service["api"].get(f"/sessions/{sid}").json()
+        assert s["state"] == "running", f"the session is {s['state']} after the mode change: {s['error']}"
         page.get_by_test_id(f"fusion-param-{name}").fill(str(hi * 10 + 1))
         page.get_by_test_id("fusion-apply").click()
         page.get_by_test_id("fusion-error").filter(has_text=name).wait_for(timeout=10000)
@@ -295,9 +307,12 @@ def test_fusion_mode_changes_while_the_session_runs(page, service):
 
 # --- driving -----------------------------------------------------------------------------------
 
-def _pose(service, sid):
+def _pose(service, sid, with_frame: bool = False):
     r = service["api"].get(f"/sessions/{sid}/pose")
-    return np.array(r.json()["T_world_camera"], dtype=float) if r.status_code == 200 else None
+    if r.status_code != 200:
+        return None
+    T = np.array(r.json()["T_world_camera"], dtype=float)
+    return (r.json()["frame"], T) if with_frame else T
 
 
 def test_drive_the_simulated_robot_with_the_keys(page, service):
@@ -307,29 +322,33 @@ def test_drive_the_simulated_robot_with_the_keys(page, service):
     sid = start(page, "sim://lab?drive=1", drive=True)
     page.get_by_test_id("state").filter(has_text="running").wait_for(timeout=60000)
     wait_frames(page, 5)
-    T0 = wait_for(lambda: _pose(service, sid), 30, "no pose for the driven session")
-    time.sleep(1.0)
+    f0, T0 = wait_for(lambda: _pose(service, sid, with_frame=True), 60, "no pose for the driven session")
+    wait_for(lambda: _pose(service, sid, with_frame=True)[0] > f0 + 2, 60, "no new frames tracked", page=page)
     T_still = _pose(service, sid)
     assert np.linalg.norm(T_still[:3, 3] - T0[:3, 3]) < 0.02, "the robot moved without a command"
     shown0 = page.get_by_test_id("pose-position").inner_text()
 
     page.locator("body").click(position={"x": 5, "y": 5})  # focus the page, not a text field
     page.keyboard.down("ArrowUp")
-    time.sleep(2.5)
+    page.wait_for_timeout(1000 * 2.5)
     page.keyboard.up("ArrowUp")
     n_forward = sum(1 for d in drives if d["linear_m_s"] > 0)
     assert n_forward >= 3, f"only {n_forward} forward commands were sent while the key was held"
-    wait_for(lambda: drives[-1]["linear_m_s"] == 0 and drives[-1]["angular_rad_s"] == 0, 5, "no zero command on release")
+    wait_for(lambda: drives[-1]["linear_m_s"] == 0 and drives[-1]["angular_rad_s"] == 0, 5,
+             f"no zero command on release (sent {drives[-3:]})", page=page)
     assert page.get_by_test_id("drive-command").inner_text().startswith("0.00 m/s")
 
     # it stops when released: the pose settles
-    def settled():
-        a = _pose(service, sid)
-        time.sleep(1.0)
-        b = _pose(service, sid)
+    def settled():  # two tracked frames, a second or more apart, at one place
+        fa, a = _pose(service, sid, with_frame=True)
+        page.wait_for_timeout(1000)
+        wait_for(lambda: _pose(service, sid, with_frame=True)[0] > fa, 60, "no new frame was tracked", page=page)
+        fb, b = _pose(service, sid, with_frame=True)
         return b if np.linalg.norm(b[:3, 3] - a[:3, 3]) < 0.01 else None
 
-    T1 = wait_for(settled, 20, "the robot did not stop after the key was released", poll_s=0)
+    # the session tracks frames behind the wall clock: first the motion shows, then it ends
+    wait_for(lambda: np.linalg.norm(_pose(service, sid)[:3, 3] - T0[:3, 3]) > 0.05, 90, "the pose never moved", page=page)
+    T1 = wait_for(settled, 90, "the robot did not stop after the key was released", poll_s=0.01, page=page)
     forward = T0[:3, 2]  # the optical axis: the way the robot faced
     moved = T1[:3, 3] - T0[:3, 3]
     assert float(moved @ forward) > 0.3, f"drove {moved} m; along the heading {float(moved @ forward):.3f} m"
@@ -338,21 +357,28 @@ def test_drive_the_simulated_robot_with_the_keys(page, service):
 
     # a left turn (A) turns the heading counter-clockwise about the up axis
     page.keyboard.down("KeyA")
-    time.sleep(2.0)
+    page.wait_for_timeout(1000 * 2.0)
     page.keyboard.up("KeyA")
-    T2 = wait_for(settled, 20, "the robot did not stop after turning")
+    wait_for(lambda: float(_pose(service, sid)[:3, 2] @ T1[:3, 2]) < np.cos(0.05), 90, "the heading never changed", page=page)
+    T2 = wait_for(settled, 90, "the robot did not stop after turning", poll_s=0.01, page=page)
     up = -T0[:3, 1]  # optical y points down
     f1, f2 = T1[:3, 2], T2[:3, 2]
     turn = float(np.arctan2(np.cross(f1, f2) @ up, f1 @ f2))
     assert turn > 0.3, f"turned {np.degrees(turn):.1f} deg"
-    assert np.linalg.norm(T2[:3, 3] - T1[:3, 3]) < 0.1, "a turn on the spot moved the robot"
+    # the camera sits ahead of the wheels' axle: a turn on the spot keeps the base, not the camera, in place
+    from drivers.sim.camera import base_camera_transform
+    from drivers.sim.config import RobotConfig
+
+    T_camera_base = np.linalg.inv(base_camera_transform(RobotConfig()))
+    base1, base2 = (T1 @ T_camera_base)[:3, 3], (T2 @ T_camera_base)[:3, 3]
+    assert np.linalg.norm(base2 - base1) < 0.05, f"a turn on the spot moved the base by {base2 - base1} m"
 
     # dead-man: leaving the window while a key is held sends a stop at once
     page.keyboard.down("ArrowUp")
-    time.sleep(0.4)
+    page.wait_for_timeout(1000 * 0.4)
     n = len(drives)
     page.evaluate("window.dispatchEvent(new Event('blur'))")
-    wait_for(lambda: len(drives) > n and drives[-1]["linear_m_s"] == 0, 5, "no zero command on blur")
+    wait_for(lambda: len(drives) > n and drives[-1]["linear_m_s"] == 0, 5, "no zero command on blur", page=page)
     page.keyboard.up("ArrowUp")
     shot(page, "drive")
     stop_via_api(service, sid)

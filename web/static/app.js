@@ -546,19 +546,33 @@
     return [lin, ang];
   }
 
+  // One drive request in flight at a time; a newer command replaces one still waiting, so a slow
+  // link never delivers a queue of stale commands (the release's zero goes out next, not last).
+  let driveInFlight = false;
+  let drivePending = null;
+
   function sendDrive(lin, ang) {
     if (!ui.selected || !ui.token) return;
     $("drive-command").textContent = `${lin.toFixed(2)} m/s, ${ang.toFixed(2)} rad/s`;
     lastSent = `${lin},${ang}`;
-    fetch(`${API}/sessions/${ui.selected}/drive`, {
+    drivePending = { id: ui.selected, body: { linear_m_s: lin, angular_rad_s: ang } };
+    if (!driveInFlight) flushDrive();
+  }
+
+  function flushDrive() {
+    if (!drivePending) return;
+    const { id, body } = drivePending;
+    drivePending = null;
+    driveInFlight = true;
+    fetch(`${API}/sessions/${id}/drive`, {
       method: "POST",
       headers: { Authorization: `Bearer ${ui.token}`, "Content-Type": "application/json" },
-      body: JSON.stringify({ linear_m_s: lin, angular_rad_s: ang }),
+      body: JSON.stringify(body),
       keepalive: true,
     }).then(async (r) => {
       if (r.status === 401) showSignin("The token was refused.");
       else if (!r.ok) $("session-error").textContent = `drive: ${await problem(r)}`;
-    }).catch(() => {});
+    }).catch(() => {}).finally(() => { driveInFlight = false; flushDrive(); });
   }
 
   function driveTick() {
@@ -574,7 +588,7 @@
 
   function driveChanged() {
     updatePad();
-    if (!drivable()) { held.clear(); pressed.clear(); updatePad(); return; }
+    if (!drivable()) { releaseDrive(); return; }
     const [lin, ang] = currentCommand();
     if (lin === 0 && ang === 0) {
       if (driveTimer) { clearInterval(driveTimer); driveTimer = null; }
