@@ -157,16 +157,19 @@ class MapChangeTracker:
         return self._extract(keys, self._seq, t0, full=True)
 
     # -- extraction ------------------------------------------------------------------------
-    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The grid's tsdf, weight and colour as NumPy arrays (views on the CPU; copies otherwise),
-        shaped (capacity, R, R, R[, 3]) and indexed [z, y, x] inside a block."""
-        g, r = self.tsdf.grid, self.tsdf.block_resolution
-        out = []
-        for name, ch in (("tsdf", 1), ("weight", 1), ("color", 3)):
-            a = g.attribute(name)
-            a = a.numpy() if self.tsdf.device.get_type() == o3c.Device.DeviceType.CPU else a.cpu().numpy()
-            out.append(a.reshape((-1, r, r, r) + ((3,) if ch == 3 else ())))
-        return out[0], out[1], out[2]
+    def _lattice(self, name: str, buf: npt.NDArray[np.int64]) -> np.ndarray:
+        """Every ``point_stride``-th voxel of attribute ``name`` in the blocks at buffer rows ``buf``:
+        (len(buf), n, n, n) or (len(buf), n, n, n, 3), indexed [z, y, x] inside a block. On the CPU
+        it reads a NumPy view of the grid's buffer; on a GPU it gathers the blocks there first."""
+        r, st = self.tsdf.block_resolution, self.point_stride
+        a = self.tsdf.grid.attribute(name)
+        ch = (3,) if name == "color" else ()
+        if self.tsdf.device.get_type() == o3c.Device.DeviceType.CPU:
+            return a.numpy().reshape((-1, r, r, r) + ch)[:, ::st, ::st, ::st][buf]
+        if len(buf) == 0:
+            return np.zeros((0, r // st, r // st, r // st) + ch, np.float32)
+        picked = a[o3c.Tensor(np.ascontiguousarray(buf, np.int64), device=self.tsdf.device)].cpu().numpy()
+        return picked.reshape((-1, r, r, r) + ch)[:, ::st, ::st, ::st]
 
     def _buf_indices(self, keys: npt.NDArray[np.int32]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
         if len(keys) == 0:
@@ -209,15 +212,15 @@ class MapChangeTracker:
         """
         r, st = self.tsdf.block_resolution, self.point_stride
         n = r // st
-        T, W, Cl = self._arrays()
-        Ts, Ws, Cs = T[:, ::st, ::st, ::st], W[:, ::st, ::st, ::st], Cl[:, ::st, ::st, ::st]
         buf, ok = self._buf_indices(keys)
         K = len(keys)
         F = np.zeros((K, n + 1, n + 1, n + 1), np.float32)
         V = np.zeros((K, n + 1, n + 1, n + 1), bool)  # observed often enough
+        Cs = np.zeros((K, n, n, n, 3), np.uint16)
         b = buf[ok]
-        F[ok, :n, :n, :n] = Ts[b]
-        V[ok, :n, :n, :n] = Ws[b] > self.weight_threshold
+        F[ok, :n, :n, :n] = self._lattice("tsdf", b)
+        V[ok, :n, :n, :n] = self._lattice("weight", b) > self.weight_threshold
+        Cs[ok] = self._lattice("color", b)
         # one face from each positive neighbour: lattice index [z, y, x]
         for axis, e in ((2, (1, 0, 0)), (1, (0, 1, 0)), (0, (0, 0, 1))):
             nb, found = self._buf_indices((keys.astype(np.int64) + np.array(e)).astype(np.int32))
@@ -228,8 +231,8 @@ class MapChangeTracker:
             face_src: list = [slice(0, n)] * 3
             face_src[axis] = 0
             fd = (rows, *face_dst)
-            F[fd] = Ts[(src, *face_src)]
-            V[fd] = Ws[(src, *face_src)] > self.weight_threshold
+            F[fd] = self._lattice("tsdf", src)[(slice(None), *face_src)]
+            V[fd] = self._lattice("weight", src)[(slice(None), *face_src)] > self.weight_threshold
         V[:, :, :, :] &= np.abs(F) < 1.0  # +-1: truncated (free space or unobserved beyond the band)
         f0 = F[:, :n, :n, :n]
         v0 = V[:, :n, :n, :n]
@@ -250,10 +253,10 @@ class MapChangeTracker:
             pts.append((origin[k] + st * loc) * self.tsdf.voxel_size_m)
             # colour of the nearer sample (the far one may sit in a neighbour block)
             near = t < 0.5
-            c = Cs[buf[k], z, y, x].astype(np.float32)
+            c = Cs[k, z, y, x].astype(np.float32)
             far = np.array([z, y, x]).T.copy()
             far[:, 2 - ax] = np.minimum(far[:, 2 - ax] + 1, n - 1)
-            c_far = Cs[buf[k], far[:, 0], far[:, 1], far[:, 2]].astype(np.float32)
+            c_far = Cs[k, far[:, 0], far[:, 1], far[:, 2]].astype(np.float32)
             cols.append(np.where(near[:, None], c, c_far))
             g = grad[k, z, y, x]
             nors.append(g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9))

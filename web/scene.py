@@ -123,7 +123,7 @@ class SessionScene:
         self,
         scene: viser.SceneApi,
         session_id: str,
-        point_size: float = 0.012,
+        point_size: float = 0.02,
         chunk_blocks: int = 4,
         n_sigma: float = 3.0,
         frustum_scale: float = 0.25,

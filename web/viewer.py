@@ -188,7 +188,7 @@ class LiveViewer:
         port: int = 8080,
         map_interval_s: float = 1.0,
         frame_interval_s: float = 0.1,
-        point_size: float = 0.012,
+        point_size: float = 0.02,
         chunk_blocks: int = 4,
         follow: bool = True,
         verbose: bool = False,
