@@ -58,6 +58,8 @@ class SessionManager:
         self.max_running = max_running or default_max_running()
         self.max_sessions = max_sessions
         self.folder = SessionsFolder(data_dir)
+        # with a Ray cluster named, recordings and uploads map as Ray tasks instead of in this process
+        self.ray_address = os.environ.get("FUSEMAP_RAY_ADDRESS") or None
         self._observers = observers or (lambda info: Observers())
         self._lock = threading.RLock()
         self._sessions: dict[str, Session | StoredSession] = {}
@@ -97,6 +99,7 @@ class SessionManager:
         store.create(info)
         session = Session(info, store, self.settings, open_source, self._observers(info))
         session.ingest = ingest
+        session.ray_address = self.ray_address
         with self._lock:
             self._sessions[sid] = session
             self._queue.append(session)

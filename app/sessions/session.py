@@ -112,6 +112,7 @@ class Session:
         self.ingest: Any = None  # set by the manager for ingest sessions before start
         self._recorder: Any = None
         self._recorder_pending = False
+        self.ray_address: str | None = None  # recordings run as Ray tasks on this cluster (FUSEMAP_RAY_ADDRESS)
         self.finished = threading.Event()
 
     # -- control, from any thread ---------------------------------------------------------------
@@ -186,6 +187,8 @@ class Session:
         self.bus.publish("state", info)
 
     def _work(self) -> None:
+        if self.ray_address and self.info.kind in (SessionKind.upload, SessionKind.recording):
+            return self._work_on_ray()
         t_wall = time.perf_counter()
         result = PipelineResult()
         feed: LiveFeed | None = None
@@ -223,6 +226,42 @@ class Session:
             self.store.close()
             if self.obs.view is not None:
                 self.obs.view.finish()
+            self.finished.set()
+
+    def _work_on_ray(self) -> None:
+        """A recording mapped as a Ray task (the same ``run_mapping`` as ``fusemap map``); its files
+        come back through Ray's object store into the session's folder."""
+        try:
+            from app.batch import BatchError, submit_mapping
+
+            self._set(state=SessionState.running, started_at=now_iso(), progress=0.0)
+            src = self._open_source()
+            self._set(total_frames=src.total_frames)
+            settings = self._settings(src)
+            handle = submit_mapping(self.info.source, self.store.folder, settings, self.info.fusion, self.ray_address)
+            while not handle.done():
+                if self._stop.is_set():
+                    handle.cancel()
+                    self._set(state=SessionState.stopped, finished_at=now_iso())
+                    return
+                p = handle.progress()
+                if p.get("frames") is not None:
+                    total = p.get("total") or src.total_frames or 0
+                    self._set(frames=int(p["frames"]), ran_on=p.get("node"),
+                              progress=round(min(1.0, p["frames"] / total), 4) if total else None)
+                time.sleep(0.5)
+            out = handle.result()
+            summ = out.summary or {}
+            if out.state != "done":
+                self._set(state=SessionState.failed, error=out.error or "the Ray task failed", ran_on=out.node, finished_at=now_iso())
+                return
+            self._set(state=SessionState.done, frames=int(summ.get("frames", 0)), fps=float(summ.get("fps", 0.0)),
+                      lost_frames=int(summ.get("lost_frames", 0)), lost_spans=[list(x) for x in summ.get("lost_spans", [])],
+                      fusion=str(summ.get("fusion", self.info.fusion)), ran_on=f"ray:{out.node}", progress=1.0,
+                      finished_at=now_iso())
+        except (BatchError, SessionError, SlamError, DriverError, SettingsError, ValueError, OSError) as e:
+            self._fail(PipelineResult(), str(e))
+        finally:
             self.finished.set()
 
     def _wait_ready(self, src: SessionSource) -> bool:
