@@ -219,14 +219,12 @@ def _screenshot(viewer: LiveViewer, path: Path) -> Path | None:
         if last is not None:
             p = np.asarray(last.T_world_camera)[:3, 3]
             for c in viewer.server.get_clients().values():
-                c.camera.position = p + np.array([-2.5, -2.5, 3.0])
-                c.camera.look_at = p + np.array([1.5, 0.0, 0.0])
+                c.camera.position = p + np.array([-5.0, -1.5, 4.5])  # above and behind the robot (z up)
+                c.camera.look_at = p + np.array([1.0, 0.0, -0.8])
         page.wait_for_timeout(6000)
-        try:  # the software-WebGL notice covers part of the view
-            page.locator("button[class*='closeButton']").first.click(timeout=3000)
-            page.wait_for_timeout(1000)
-        except Exception:
-            pass
+        # the software-WebGL notice covers part of the view
+        page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
+        page.wait_for_timeout(1000)
         path.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(path), timeout=180000)
         browser.close()
