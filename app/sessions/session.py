@@ -105,6 +105,7 @@ class Session:
         self._thread: threading.Thread | None = None
         self._pose: PoseSnapshot | None = None
         self._tracks = _Tracks()
+        self._frame_index: dict[int, int] = {}  # frame index -> position in the tracks
         self.source: SessionSource | None = None
         self.run: Run | None = None
         self.mesh_cache: dict[str, tuple[int, Path]] = {}
@@ -360,6 +361,7 @@ class Session:
                 self._record("output", (o.stamp_ns, T_wheel, o.tracking.status, "wheel"))
         with self._lock:
             t = self._tracks
+            self._frame_index[o.index] = len(t.stamps)
             t.stamps.append(o.stamp_ns)
             t.integrated.append(o.T_world_camera)
             t.visual.append(o.tracking.T_world_camera)
@@ -382,11 +384,31 @@ class Session:
                 info.dropped_frames = feed.dropped_frames + src.dropped_at_source()
             if src.total_frames:
                 info.progress = round(min(1.0, result.frames / src.total_frames), 4)
+        lc = getattr(o, "loop_closure", None)
+        if lc is not None and lc.accepted:
+            with self._lock:
+                self.info.loop_closures += 1
+            event = {"frames": [lc.i, lc.j], "kind": lc.kind, "residual_m": lc.residual_m, "correction_m": lc.correction_m}
+            self.bus.publish("loop_closure", json_safe(event))
+            log.info("session %s: %s between frames %d and %d (residual %.3f m)", self.info.id, lc.kind, lc.i, lc.j, lc.residual_m)
+            if self.obs.view is not None:
+                ends = self._positions_of(lc.i, lc.j)
+                if ends is not None:
+                    self.obs.view.update_loop_closure(*ends)
         if self.obs.metrics is not None:
             self.obs.metrics.frame(self.info.id, self.run.pipeline.last_stage_seconds, self.info.fps,
                                    feed.depth if feed is not None else 0, self.info.dropped_frames, o.tracking.status)
         if self.obs.view is not None:
             self.obs.view.update_frame(_frame_view(o, T_wheel, cov, frame))
+
+    def _positions_of(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The integrated positions of frames i and j (frame indices), if mapped in this session."""
+        with self._lock:
+            poses = self._tracks.integrated
+            idx = self._frame_index
+            if i in idx and j in idx:
+                return poses[idx[i]][:3, 3].copy(), poses[idx[j]][:3, 3].copy()
+        return None
 
     def _publish(self) -> None:
         with self._lock:
@@ -545,6 +567,11 @@ class Session:
         if run is None:
             return {"mode": self.info.fusion, "params": {}, "ranges": _ranges()}
         return {"mode": run.fusion, "params": fusion_control.params_of(run.prior), "ranges": _ranges()}
+
+
+def json_safe(d: dict[str, Any]) -> dict[str, Any]:
+    """NaN and inf become None (JSON has neither)."""
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
 
 def rig_yaml(rig: Any) -> str:
