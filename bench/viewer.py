@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """What a live-view update costs: the changed blocks (fusemap) against the whole map resent (anchor).
 
-usage: nice -n 10 python bench/viewer.py [DATASET] [--every 15] [--out bench/results/viewer.md]
+usage: nice -n 10 python bench/viewer.py [--duration 20] [DATASET] [--every 15] [--out bench/results/viewer.md]
        [--screenshot docs/viewer.png]
 
 DATASET defaults to the simulated corridor, written first if absent with
-``fusemap simulate corridor --scale 0.5 --duration 20 --fps 15 --out bench/results/tmp/viewer_corridor``.
+``fusemap simulate corridor --scale 0.5 --duration D --fps 15 --out bench/results/tmp/viewer_corridor[_Ds]``
+(D = --duration: 20 s, the default, drives 3.4 m; 60 s drives 23 m).
 It is mapped with the run a session would build (``app.runs.build_run``, fusion auto: fused on
 the wheeled rig). Every ``--every`` frames (15 = once a second of sensor time at 15 Hz, the
 viewer's map rate), in the same run, both ways are measured:
@@ -46,15 +47,20 @@ from web.probe import ViewerProbe  # noqa: E402
 from web.scene import FrameView, make_thumbnail  # noqa: E402
 from web.viewer import LiveViewer  # noqa: E402
 
-DEFAULT_DATA = ROOT / "bench" / "results" / "tmp" / "viewer_corridor"
-SIM_CMD = ["simulate", "corridor", "--scale", "0.5", "--duration", "20", "--fps", "15", "--out"]
+def default_data(duration_s: float) -> Path:
+    tail = "" if duration_s == 20 else f"_{duration_s:g}s"
+    return ROOT / "bench" / "results" / "tmp" / f"viewer_corridor{tail}"
 
 
-def _ensure_data(path: Path) -> None:
+def sim_cmd(duration_s: float) -> list[str]:
+    return ["simulate", "corridor", "--scale", "0.5", "--duration", f"{duration_s:g}", "--fps", "15", "--out"]
+
+
+def _ensure_data(path: Path, duration_s: float) -> None:
     if (path / "rgb.txt").is_file():
         return
     exe = Path(sys.executable).with_name("fusemap")
-    subprocess.run([str(exe), *SIM_CMD, str(path)], check=True)
+    subprocess.run([str(exe), *sim_cmd(duration_s), str(path)], check=True)
 
 
 def _wire(probe: ViewerProbe, viewer: LiveViewer, view, t0: float) -> int:
@@ -75,8 +81,8 @@ def _position_covariance(prior) -> np.ndarray | None:
     return np.asarray(f.P[IP, IP], dtype=np.float64)
 
 
-def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 8097) -> dict:
-    _ensure_data(data)
+def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 8097, duration_s: float = 20) -> dict:
+    _ensure_data(data, duration_s)
     load_before = os.getloadavg()
     source = open_dataset(data)
     settings = load_settings(None, {})
@@ -237,7 +243,7 @@ def _stats(values: list[float]) -> str:
     return f"{statistics.median(values):.0f} / {statistics.mean(values):.0f} / {max(values):.0f}"
 
 
-def write(res: dict, out: Path, data: Path, argv: list[str]) -> None:
+def write(res: dict, out: Path, data: Path, argv: list[str], duration_s: float = 20) -> None:
     rows = res["rows"]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(res, indent=1, default=float))
@@ -253,8 +259,9 @@ def write(res: dict, out: Path, data: Path, argv: list[str]) -> None:
     lines = [
         "# Live view: cost of a map update, changed blocks against the whole map resent",
         "",
-        f"Command: `{cmd}` (data: `{data.relative_to(ROOT) if data.is_relative_to(ROOT) else data}`, made by "
-        f"`fusemap {' '.join(SIM_CMD)} {DEFAULT_DATA.relative_to(ROOT)}` when absent).",
+        f"Command: `{cmd}` (data: `{data.relative_to(ROOT) if data.is_relative_to(ROOT) else data}`"
+        + (f", made by `fusemap {' '.join(sim_cmd(duration_s))} {data.relative_to(ROOT)}` when absent)."
+           if data == default_data(duration_s) else ")."),
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs (load average "
         f"{res['loadavg_before'][0]:.1f} at the start, {res['loadavg_after'][0]:.1f} at the end: milliseconds are inflated "
         f"by as much), Python {platform.python_version()}.",
@@ -302,13 +309,15 @@ def write(res: dict, out: Path, data: Path, argv: list[str]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("data", nargs="?", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("data", nargs="?", type=Path, default=None, help="dataset (default: the simulated corridor)")
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of the simulated corridor run (default data)")
     ap.add_argument("--every", type=int, default=15, help="frames between map updates (15: 1 s at 15 Hz)")
     ap.add_argument("--port", type=int, default=8097, help="viewer port for the run")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "viewer.md")
     ap.add_argument("--screenshot", type=Path, default=None, help="PNG of the view at the end (needs chromium)")
     a = ap.parse_args()
-    run(a.data.resolve(), a.every, a.screenshot, lambda res: write(res, a.out, a.data.resolve(), sys.argv[1:]), a.port)
+    data = (a.data or default_data(a.duration)).resolve()
+    run(data, a.every, a.screenshot, lambda res: write(res, a.out, data, sys.argv[1:], a.duration), a.port, a.duration)
 
 
 if __name__ == "__main__":
