@@ -163,12 +163,39 @@ def doubled_walls(pipeline) -> dict:
             first.T_world_odom, last.T_world_odom = keep[first.id], keep[last.id]
         if len(a) == 0 or len(b) == 0:
             continue
-        d, _ = cKDTree(a).query(b, distance_upper_bound=0.5)
-        d = d[np.isfinite(d)]  # the last pass's surface where the first pass has one nearby
-        if len(d):
-            out[name] = {"median_m": round(float(np.median(d)), 4), "p90_m": round(float(np.percentile(d, 90)), 4),
-                         "median_voxels": round(float(np.median(d)) / voxel, 2), "vertices": int(len(d))}
+        out[name] = wall_distance(a, b, voxel)
     return out
+
+
+def wall_distance(a: np.ndarray, b: np.ndarray, voxel: float, near_m: float = 0.3) -> dict:
+    """Distances from the last pass's mesh vertices ``b`` to the first pass's ``a``, where the first
+    pass has a surface within ``near_m`` (the same wall seen twice; farther is another surface)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(a).query(b, distance_upper_bound=near_m)
+    d = d[np.isfinite(d)]
+    if not len(d):
+        return {}
+    return {"median_m": round(float(np.median(d)), 4), "p75_m": round(float(np.percentile(d, 75)), 4),
+            "median_voxels": round(float(np.median(d)) / voxel, 2), "vertices": int(len(d))}
+
+
+def walls_of_saved_map(out_dir: Path, voxel: float = 0.01) -> dict:
+    """``doubled_walls`` for the submaps a ``fusemap map --loop-closure`` run saved (map_submaps/)."""
+    from slam.mapping import TsdfMap
+
+    folder = out_dir / "map_submaps"
+    index = json.loads((folder / "submaps.json").read_text())["submaps"]
+
+    def mesh(s: dict, T) -> np.ndarray:
+        P = TsdfMap.load(folder / s["file"]).mesh(3.0).vertex.positions.numpy().astype(np.float64)
+        T = np.asarray(T)
+        return P @ T[:3, :3].T + T[:3, 3]
+
+    first, last = index[0], index[-1]
+    return {"voxel_m": voxel, "submaps": len(index),
+            "corrected": wall_distance(mesh(first, first["T_world_odom"]), mesh(last, last["T_world_odom"]), voxel),
+            "odometry": wall_distance(mesh(first, np.eye(4)), mesh(last, np.eye(4)), voxel)}
 
 
 def compare_optimisers(pipeline, gt: Trajectory) -> dict:
@@ -196,7 +223,7 @@ def compare_optimisers(pipeline, gt: Trajectory) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("part", choices=["loop", "laps", "gap", "report"])
+    ap.add_argument("part", choices=["loop", "laps", "gap", "walls", "report"])
     ap.add_argument("source", nargs="?")
     ap.add_argument("--laps", type=int, default=3)
     ap.add_argument("--budget-mb", type=float, default=400.0)
@@ -206,7 +233,10 @@ def main() -> None:
     if a.part == "report":
         return report()
     src = Path(a.source)
-    if a.part == "loop":
+    if a.part == "walls":  # a `fusemap map --loop-closure` output folder
+        summary = json.loads((src / "summary.json").read_text())
+        res = {"command": cmd, "map": str(src), "ate_rmse_m": summary.get("ate_rmse_m"), "walls": walls_of_saved_map(src)}
+    elif a.part == "loop":
         res = {"command": cmd, "runs": [map_once(src, False), map_once(src, True)]}
     elif a.part == "laps":
         res = {"command": cmd, "runs": [map_once(src, True, a.laps, 0.0), map_once(src, True, a.laps, a.budget_mb)]}
@@ -221,6 +251,16 @@ def main() -> None:
 
 def report() -> None:
     lines = ["# Global consistency (loop closure, relocalization, bounded memory)", ""]
+    w = RESULTS / "global_walls.json"
+    if w.is_file():
+        d = json.loads(w.read_text())
+        lines += ["## walls at the return", "", f"Command: `{d['command']}` (on the output of `fusemap map ... --loop-closure`)", "",
+                  "Distance from the last pass's mesh (last submap) to the first pass's (first submap), where the first pass has "
+                  "a surface within 0.3 m:", "", "| placement | median m | median voxels | p75 m | vertices |", "|---|---|---|---|---|"]
+        for k in ("corrected", "odometry"):
+            v = d["walls"].get(k, {})
+            lines.append(f"| {k} | {v.get('median_m')} | {v.get('median_voxels')} | {v.get('p75_m')} | {v.get('vertices')} |")
+        lines.append("")
     for part in ("loop", "gap", "laps"):
         p = RESULTS / f"global_{part}.json"
         if not p.is_file():

@@ -18,6 +18,7 @@ and a new placement per submap; no frame is re-integrated.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import asdict, dataclass
 
@@ -103,6 +104,7 @@ class LoopCloser:
         self._kf_covariance: dict[int, npt.NDArray[np.float64] | None] = {}
         self._pending: list[tuple[Keyframe, Keyframe, Match, npt.NDArray[np.float64]]] = []
         self.optimisations = 0
+        self.seconds = 0.0  # spent in the back end (keyframes, loops, submaps), for the summary
 
     @classmethod
     def from_config(cls, cfg: LoopClosureConfig, make_tsdf, n_features: int = 1000, mesh_weight_threshold: float = 3.0) -> "LoopCloser":
@@ -140,6 +142,16 @@ class LoopCloser:
         (dp, dtheta) of its base, where a rig with wheels and IMU exists; odometry edges then carry
         the filter's information instead of the point clouds'.
         """
+        t0 = time.perf_counter()
+        try:
+            return self._after_integration(index, frame, depth, colour, T_odom_camera, pose_covariance)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def _after_integration(
+        self, index: int, frame: RgbdFrame, depth: o3d.t.geometry.Image, colour: o3d.t.geometry.Image,
+        T_odom_camera: npt.NDArray[np.float64], pose_covariance: npt.NDArray[np.float64] | None,
+    ) -> LoopClosure | None:
         self._pose_covariance = None if pose_covariance is None else np.asarray(pose_covariance, dtype=np.float64)
         T = np.asarray(T_odom_camera, dtype=np.float64)
         if self._last_T is not None and not self._break_odometry:
@@ -359,6 +371,8 @@ class LoopCloser:
             "submaps": len(self.map.submaps),
             "submaps_on_disk": sum(1 for s in self.map.submaps if not s.in_memory),
             "optimisations": self.optimisations,
+            "seconds": round(self.seconds, 3),
+            "ms_per_frame": round(1000 * self.seconds / max(1, len(self._frame_kf)), 2),
             "backend": self.graph.backend,
             "closures": [c.as_dict() for c in self.closures],
         }

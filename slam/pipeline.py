@@ -118,6 +118,7 @@ class MappingPipeline:
         # are tracked in the odometry frame and reported in the world
         self.loop = loop_closer
         if loop_closer is not None:
+            loop_closer.map.use_first(tsdf)  # the first submap is the map given: until a second one, as without submaps
             self.map = loop_closer.map  # type: ignore[assignment]
         self.last_stage_seconds: dict[str, float] = {}
 

@@ -165,6 +165,12 @@ class SubmapMap:
     ) -> RaycastImages:
         return self._tsdf.raycast(intrinsics, T_odom_camera, depth_scale, colour)
 
+    def use_first(self, tsdf: TsdfMap) -> None:
+        """Make ``tsdf`` the first submap's grid (before anything was integrated)."""
+        first = self.submaps[0]
+        if len(self.submaps) == 1 and first.tsdf is not None and first.tsdf.empty:
+            first.tsdf = tsdf
+
     # -- submaps --------------------------------------------------------------------------------
     def start_submap(self, anchor_keyframe: int, T_world_odom: npt.NDArray[np.float64]) -> Submap:
         """A new, empty active submap; the previous one stays as it is (and may go to disk)."""
