@@ -32,6 +32,7 @@ from slam.trajectory_io import Trajectory
 from slam.types import CameraIntrinsics, ImuSample, PoseStamped, RgbdFrame, WheelTicks
 
 SIM_WORLDS = ("corridor", "lab", "loop")
+LIVE_LAPS = {"lab": 30}
 SOURCE_EXAMPLES = ["sim://corridor", "sim://lab?seed=1", "sim://lab?drive=1", "sim://loop?seed=3", "ingest",
                    "/data/recordings/fr1_desk", "tcp://192.168.1.50:5000?camera=ingest"]
 
@@ -110,6 +111,8 @@ def open_sim(url: str, drive: bool = False) -> SessionSource:
     scale = _number(q, "scale", 0.5, 0.1, 1.0)
     fps = _number(q, "fps", 15.0, 1.0, 60.0)
     speed = _number(q, "speed", 1.0, 0.1, 20.0)
+    # a live lab tour goes back and forth for about ten minutes; the corridor and the loop once
+    laps = int(_number(q, "laps", LIVE_LAPS.get(world, 1), 1, 1000, integer=True))
     drive = drive or q.get("drive", "0") in ("1", "true", "yes")
     # the recorded images are already scaled: track them at the pixel count `fusemap map` tracks
     # full-resolution frames at (half), as the fusion experiment does
@@ -120,7 +123,7 @@ def open_sim(url: str, drive: bool = False) -> SessionSource:
     from drivers.sim.rig import SimulatedRig
 
     try:
-        run = SimRun.plan(SimConfig(world=world, seed=seed, scale=scale, fps=fps))
+        run = SimRun.plan(SimConfig(world=world, seed=seed, scale=scale, fps=fps, laps=laps))
     except ValueError as e:
         raise SessionError(f"cannot simulate {url!r}: {e}") from e
     rig_source = SimulatedRig(run, realtime=True, speed=speed)

@@ -146,5 +146,8 @@ class SimConfig(_Section):
     speed_m_s: float | None = Field(None, gt=0.0, le=2.0)
     # Stop the run after this many seconds of motion (None = the whole script).
     max_duration_s: float | None = Field(None, gt=0.0)
+    # Passes along the script's path, alternately there and back (1: once, as written; a live
+    # session's lab tour goes back and forth)
+    laps: int = Field(1, ge=1, le=1000)
     # Time stamp of the first sample, nanoseconds (a plausible Unix time keeps TUM tools happy).
     start_stamp_ns: int = 1_700_000_000_000_000_000

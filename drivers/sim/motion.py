@@ -70,6 +70,18 @@ class MotionScript:
         )
         return MotionScript(self.name, self.start_xy_yaw, segs)
 
+    def there_and_back(self, laps: int) -> "MotionScript":
+        """``laps`` passes along the script's path, alternately as written and driven back to the
+        start (each segment undone in reverse order); 1 is the script as written, an even number
+        ends where it started."""
+        if laps <= 1:
+            return self
+        back = tuple(Segment(-s.distance_m, -s.angle_rad, s.max_speed_m_s, s.max_rate_rad_s, s.pause_s, s.cruise)
+                     for s in reversed(self.segments))
+        one = self.segments + back
+        segs = one * (laps // 2) + (self.segments if laps % 2 else ())
+        return MotionScript(f"{self.name}x{laps}", self.start_xy_yaw, segs)
+
 
 class Profile:
     """The commanded motion of a script as functions of time (seconds from the start)."""
