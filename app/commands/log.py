@@ -75,6 +75,9 @@ def convert_command(
     ros2: Annotated[bool, typer.Option("--ros2", help="write a ROS 2 bag (sensor_msgs, nav_msgs, tf) instead of Foxglove schemas")] = False,
     jpeg: Annotated[bool, typer.Option("--jpeg", help="colour as JPEG (smaller) instead of lossless PNG")] = False,
     max_frames: Annotated[int, typer.Option(help="stop after N frames (0 = all)")] = 0,
+    colour_topic: Annotated[Optional[str], typer.Option("--colour-topic", help="a log's colour image topic (default: found by type)")] = None,
+    depth_topic: Annotated[Optional[str], typer.Option("--depth-topic", help="a log's depth image topic (registered to colour)")] = None,
+    calibration: Annotated[Optional[Path], typer.Option("--calibration", help="camera.yaml replacing the source's intrinsics")] = None,
 ) -> None:
     """Any source to MCAP: frames, calibration, IMU, wheel ticks, poses and ground truth."""
     from drivers.logs.convert import convert
@@ -82,7 +85,8 @@ def convert_command(
 
     err = Console(stderr=True, soft_wrap=True)
     try:
-        src = open_source(source, **({"max_frames": max_frames} if max_frames else {}))
+        kw = {"max_frames": max_frames or None, "colour_topic": colour_topic, "depth_topic": depth_topic}
+        src = open_source(source, calibration=calibration, **{k: v for k, v in kw.items() if v is not None})
         if out.suffix != ".mcap":
             raise DriverError(f"{out}: the output must be a .mcap file")
         report = convert(src, out, ros2=ros2, colour_format="jpeg" if jpeg else "png")
