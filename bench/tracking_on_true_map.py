@@ -37,7 +37,7 @@ from slam.types import TrackingResult  # noqa: E402
 CONFIGS: list[tuple[str, dict]] = [
     ("defaults", {}),
     ("half-resolution tracking", {"tracking": {"scale": 0.5}}),
-    ("Open3D's conventions", {"mapping": {"nearest_pixel": False, "free_space_blocks": False, "refine_raycast": False}}),
+    ("Open3D's conventions", {"mapping": {"nearest_pixel": False, "free_space_blocks": False, "refine_raycast": False, "raycast_nearest_voxel": False}}),
 ]
 STRETCHES = [
     ("straight, frames 400-700", 400, 700),

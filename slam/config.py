@@ -96,6 +96,11 @@ class MappingConfig(_Section):
     nearest_pixel: bool = Field(
         True, description="integrate each voxel with its nearest pixel (Open3D reads int(u): half a pixel off)"
     )
+    raycast_nearest_voxel: bool = Field(
+        True,
+        description="without refine_raycast, ray cast from half a voxel further along each axis so that its reads are "
+        "the nearest voxel (Open3D reads the voxel below: half a voxel of bias per axis)",
+    )
     depth_max_m: float = Field(3.0, gt=0)
     integrate_every: int = Field(1, ge=1)
     raycast_depth_min_m: float = Field(0.1, gt=0)

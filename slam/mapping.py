@@ -13,6 +13,7 @@ import open3d as o3d
 import open3d.core as o3c
 
 from slam.config import MappingConfig
+from slam.device import check_device
 from slam.types import CameraIntrinsics, SlamError
 
 
@@ -75,8 +76,9 @@ class TsdfMap:
         free_space_blocks: bool = True,
         refine_raycast: bool = True,
         nearest_pixel: bool = True,
+        nearest_voxel: bool = True,
     ) -> None:
-        self.device = o3c.Device(device)
+        self.device = o3c.Device(check_device(device))  # one clear line for a device this machine lacks
         self.voxel_size_m = voxel_size_m
         self.block_resolution = block_resolution
         self.trunc_voxels = trunc_voxels
@@ -96,6 +98,7 @@ class TsdfMap:
         self.free_space_blocks = free_space_blocks
         self.refine_raycast = refine_raycast
         self.nearest_pixel = nearest_pixel
+        self.nearest_voxel = nearest_voxel
         self.frames_integrated = 0
         self._frustum_blocks: o3c.Tensor | None = None
         self._ray_cache: dict = {}  # per intrinsics (and device): each pixel's ray, for the ray-cast refinement
@@ -117,6 +120,7 @@ class TsdfMap:
             free_space_blocks=cfg.free_space_blocks,
             refine_raycast=cfg.refine_raycast,
             nearest_pixel=cfg.nearest_pixel,
+            nearest_voxel=cfg.raycast_nearest_voxel,
         )
 
     @property
@@ -221,10 +225,19 @@ class TsdfMap:
         weight = self.raycast_weight_threshold
         if weight < 0:
             weight = float(min(self.frames_integrated, 3))
+        T_cast = np.asarray(T_world_camera, dtype=np.float64)
+        if self.nearest_voxel and not self.refine_raycast:
+            # Open3D reads the voxel at floor(x / voxel) for a point x, whose value belongs to that
+            # voxel's lower corner: on average half a voxel behind x along each axis. A caster
+            # placed half a voxel further along every axis reads the nearest voxel instead (the
+            # depth along each ray does not change with the caster's position): the bias goes,
+            # the rounding stays. The Newton step (``refine_raycast``) removes both, at a cost.
+            T_cast = T_cast.copy()
+            T_cast[:3, 3] += 0.5 * self.voxel_size_m
         out = self.grid.ray_cast(
             self._frustum_blocks,
             intrinsic_tensor(intrinsics),
-            extrinsic_tensor(T_world_camera),
+            extrinsic_tensor(T_cast),
             intrinsics.width,
             intrinsics.height,
             attrs,
@@ -301,39 +314,58 @@ class TsdfMap:
         depth[ok] = depth[ok] - step * float(depth_scale)
         return depth.reshape(out["depth"].shape).contiguous()
 
-    _CORNER_BITS = np.array([[k & 1, (k >> 1) & 1, (k >> 2) & 1] for k in range(8)], dtype=np.float32)  # (8, 3): x, y, z
-
     def _refined_depth_numpy(
         self, out: dict, depth_scale: float, intrinsics: CameraIntrinsics, T_world_camera: npt.NDArray[np.float64]
     ) -> o3c.Tensor:
-        """``_refined_depth`` on the CPU, in NumPy on the hit pixels only (the same arithmetic)."""
+        """``_refined_depth`` on the CPU, in NumPy on the hit pixels only (the same arithmetic).
+
+        Column arithmetic instead of small matrix products: BLAS on (n, 8) x (8, 3) operands
+        costs more than the gathers it serves, and fights the ray caster for the cores.
+        """
         depth = out["depth"].numpy().copy()
-        d = depth[..., 0]
+        d = depth.reshape(-1)
         mask = out["mask"].numpy()
-        hit = (d > 0) & mask.all(axis=-1)
-        if not hit.any():
+        # all eight neighbours observed: the (H, W, 8) bools read as one 64-bit word per pixel
+        all8 = mask.reshape(-1, 8).view(np.uint64)[:, 0] == np.uint64(0x0101010101010101)
+        pix = np.flatnonzero((d > 0) & all8)
+        if len(pix) == 0:
             return o3c.Tensor(depth)
-        r = out["interp_ratio"].numpy()[hit]  # (n, 8)
-        vals = self.grid.attribute("tsdf").numpy().reshape(-1)[out["index"].numpy()[hit]]
-        f = r @ self._CORNER_BITS  # (n, 3): the hit's position inside its cell, per axis
-        fx, fy, fz = f[:, 0:1], f[:, 1:2], f[:, 2:3]
-        V = vals.reshape(-1, 2, 2, 2)  # [z, y, x], k = x + 2 y + 4 z
-        dX = V[..., 1] - V[..., 0]  # (n, z, y)
-        Ax = V[..., 0] + fx[:, :, None] * dX  # interpolated along x
-        Ay = Ax[:, :, 0] + fy * (Ax[:, :, 1] - Ax[:, :, 0])  # ... and y: (n, z)
-        phi = Ay[:, 0] + fz[:, 0] * (Ay[:, 1] - Ay[:, 0])
-        By = Ax[:, 0, :] + fz * (Ax[:, 1, :] - Ax[:, 0, :])  # along x and z: (n, y)
-        dXy = dX[:, :, 0] + fy * (dX[:, :, 1] - dX[:, :, 0])  # (n, z)
-        grad = np.stack([dXy[:, 0] + fz[:, 0] * (dXy[:, 1] - dXy[:, 0]), By[:, 1] - By[:, 0], Ay[:, 1] - Ay[:, 0]], axis=1)
-        dw = self._camera_rays(intrinsics)[hit] @ np.asarray(T_world_camera, dtype=np.float32)[:3, :3].T
-        slope = (grad * dw).sum(axis=1) / self.voxel_size_m
+        r = out["interp_ratio"].numpy().reshape(-1, 8).take(pix, axis=0)  # (n, 8), k = x + 2 y + 4 z
+        idx = out["index"].numpy().reshape(-1, 8).take(pix, axis=0)
+        V = self.grid.attribute("tsdf").numpy().reshape(-1).take(idx)  # (n, 8)
+        # the hit's position inside its cell, per axis (the ratios are products of per-axis weights)
+        fx = r[:, 1] + r[:, 3] + r[:, 5] + r[:, 7]
+        fy = r[:, 2] + r[:, 3] + r[:, 6] + r[:, 7]
+        fz = r[:, 4] + r[:, 5] + r[:, 6] + r[:, 7]
+        # along x for each (y, z) corner pair: values and differences
+        dx00, dx10, dx01, dx11 = V[:, 1] - V[:, 0], V[:, 3] - V[:, 2], V[:, 5] - V[:, 4], V[:, 7] - V[:, 6]
+        a00, a10, a01, a11 = V[:, 0] + fx * dx00, V[:, 2] + fx * dx10, V[:, 4] + fx * dx01, V[:, 6] + fx * dx11
+        ay0, ay1 = a00 + fy * (a10 - a00), a01 + fy * (a11 - a01)  # interpolated along x and y, at z = 0, 1
+        phi = ay0 + fz * (ay1 - ay0)
+        gx0, gx1 = dx00 + fy * (dx10 - dx00), dx01 + fy * (dx11 - dx01)
+        gx = gx0 + fz * (gx1 - gx0)
+        b0, b1 = a00 + fz * (a01 - a00), a10 + fz * (a11 - a10)  # along x and z, at y = 0, 1
+        gy = b1 - b0
+        gz = ay1 - ay0
+        # slope along the ray: grad . (R ray_cam) = (R^T grad) . ray_cam, with ray_cam = (x, y, 1)
+        R = np.asarray(T_world_camera, dtype=np.float64)[:3, :3]
+        rx, ry = self._camera_ray_xy(intrinsics)
+        gc = [np.float32(R[0, j]) * gx + np.float32(R[1, j]) * gy + np.float32(R[2, j]) * gz for j in range(3)]
+        slope = (rx.take(pix) * gc[0] + ry.take(pix) * gc[1] + gc[2]) / np.float32(self.voxel_size_m)
         ok = slope < -1e-3
         limit = 2.0 * self.voxel_size_m
         step = np.clip(phi[ok] / slope[ok], -limit, limit)
-        dh = d[hit]
-        dh[ok] -= (step * depth_scale).astype(np.float32)
-        d[hit] = dh
+        sel = pix[ok]
+        d[sel] -= (step * depth_scale).astype(np.float32)
         return o3c.Tensor(depth)
+
+    def _camera_ray_xy(self, intrinsics: CameraIntrinsics) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """Flat (H * W,) x and y of each pixel's camera-frame ray at unit depth (cached per intrinsics)."""
+        key = ("xy", intrinsics)
+        if key not in self._ray_cache:
+            rays = self._camera_rays(intrinsics).reshape(-1, 3)
+            self._ray_cache[key] = (np.ascontiguousarray(rays[:, 0]), np.ascontiguousarray(rays[:, 1]))
+        return self._ray_cache[key]
 
     def _camera_rays(self, intrinsics: CameraIntrinsics) -> npt.NDArray[np.float32]:
         """(H, W, 3) each pixel's ray in the camera frame, per metre of depth (cached per intrinsics)."""

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import heapq
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -84,6 +85,19 @@ class PipelineResult:
     def tracked_poses(self) -> npt.NDArray[np.float64]:
         """(N, 4, 4) what tracking alone reported (the guess where it was lost)."""
         return np.array([o.tracking.T_world_camera for o in self.outcomes]).reshape(-1, 4, 4)
+
+
+@dataclass(frozen=True)
+class PreparedFrame:
+    """A frame after step 1: undistorted and clipped (``frame``), as images at full and tracking
+    resolution, with the feature term's keypoints (None without that term)."""
+
+    frame: RgbdFrame
+    depth: o3d.t.geometry.Image
+    colour: o3d.t.geometry.Image
+    t_depth: o3d.t.geometry.Image
+    t_colour: o3d.t.geometry.Image
+    features: object | None = None
 
 
 class MappingPipeline:
@@ -165,8 +179,9 @@ class MappingPipeline:
             d, c = d.to(self.device), c.to(self.device)
         return d, c
 
-    def process(self, frame: RgbdFrame) -> FrameOutcome:
-        t0 = time.perf_counter()
+    def prepare(self, frame: RgbdFrame) -> PreparedFrame:
+        """Step 1 and the feature term's keypoints: nothing of the map or the prior, so ``run`` does
+        it for the next frame on a worker thread while this one is tracked and integrated."""
         f = self.camera.prepare(frame)
         depth, colour = self._images(f.depth, f.colour)
         if self.tracking_scale == 1.0:
@@ -175,6 +190,13 @@ class MappingPipeline:
             t_depth, t_colour = self._images(
                 *downsample(np.asarray(f.depth), np.asarray(f.colour), f.intrinsics, self.tracking_scale)
             )
+        return PreparedFrame(f, depth, colour, t_depth, t_colour, self.tracker.extract_features(f))
+
+    def process(self, frame: RgbdFrame, prepared: PreparedFrame | None = None) -> FrameOutcome:
+        t0 = time.perf_counter()
+        p = prepared if prepared is not None else self.prepare(frame)
+        f, depth, colour, t_depth, t_colour = p.frame, p.depth, p.colour, p.t_depth, p.t_colour
+        self.tracker.use_features(p.features)
         t1 = time.perf_counter()
         guess = self.prior.predict(f.stamp_ns)
         if self.map.empty:
@@ -233,12 +255,12 @@ class MappingPipeline:
         self.last_result = result  # what was mapped so far, if a frame raises
         t0 = time.perf_counter()
         k = 0
-        for frame in frames:
+        for frame, prepared in self._prepared_ahead(frames):  # step 1, a frame ahead
             while k < len(events) and events[k][0] <= frame.stamp_ns:
                 self._deliver(events[k][2])
                 k += 1
             try:
-                outcome = self.process(frame)
+                outcome = self.process(frame, prepared)
             finally:
                 result.seconds = time.perf_counter() - t0
             result.outcomes.append(outcome)
@@ -248,6 +270,21 @@ class MappingPipeline:
             result.outcomes = self.corrected(result.outcomes)
         result.seconds = time.perf_counter() - t0
         return result
+
+    def _prepared_ahead(self, frames: Iterable[RgbdFrame]) -> Iterator[tuple[RgbdFrame, PreparedFrame]]:
+        """Each frame, prepared; a worker thread reads and prepares the next one while this one is
+        processed (a live source's wait for its next frame happens there too)."""
+        it = iter(frames)
+
+        def fetch() -> tuple[RgbdFrame, PreparedFrame] | None:
+            frame = next(it, None)
+            return None if frame is None else (frame, self.prepare(frame))
+
+        with ThreadPoolExecutor(1, thread_name_prefix="prepare") as pool:
+            ahead = pool.submit(fetch)
+            while (got := ahead.result()) is not None:
+                ahead = pool.submit(fetch)
+                yield got
 
     def _prior_pose_covariance(self) -> npt.NDArray[np.float64] | None:
         """(6, 6) world-frame covariance of the fusion filter's base pose, where the prior is a filter."""

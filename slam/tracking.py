@@ -16,6 +16,7 @@ image-plane motion; the reported pose is the information-weighted combination of
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 import numpy.typing as npt
@@ -130,6 +131,7 @@ class FrameToModelTracker:
         self._reference: tuple[FeatureFrame, npt.NDArray[np.float64]] | None = None
         self._pending: FeatureFrame | None = None
         self.last_feature_estimate: FeatureEstimate | None = None
+        self._worker: ThreadPoolExecutor | None = None  # the feature term runs beside the dense one
 
     @classmethod
     def from_config(cls, cfg: TrackingConfig) -> "FrameToModelTracker":
@@ -151,14 +153,47 @@ class FrameToModelTracker:
             cfg.feature_weight,
         )
 
+    def extract_features(self, frame: RgbdFrame) -> FeatureFrame | None:
+        """The feature term's keypoints of a prepared full-resolution frame (None without the term).
+
+        Reads nothing of the tracker's state, so it may run on another thread ahead of
+        :meth:`track`; hand the result over with :meth:`use_features`.
+        """
+        if self.features is None:
+            return None
+        depth_m = np.asarray(frame.depth, dtype=np.float32) / np.float32(frame.depth_scale)
+        return self.features.extract(frame.colour, depth_m, frame.intrinsics, frame.stamp_ns)
+
+    def use_features(self, features: FeatureFrame | None) -> None:
+        """Keypoints extracted ahead (:meth:`extract_features`) for the frame about to be tracked."""
+        if features is not None:
+            self._pending = features
+
     def _extract(self, frame: RgbdFrame) -> FeatureFrame | None:
         if self.features is None:
             return None
         if self._pending is not None and self._pending.stamp_ns == frame.stamp_ns:
             return self._pending
-        depth_m = np.asarray(frame.depth, dtype=np.float32) / np.float32(frame.depth_scale)
-        self._pending = self.features.extract(frame.colour, depth_m, frame.intrinsics, frame.stamp_ns)
+        self._pending = self.extract_features(frame)
         return self._pending
+
+    def _start_features(
+        self, frame: RgbdFrame | None, T_guess: npt.NDArray[np.float64]
+    ) -> "Future[FeatureEstimate | None] | None":
+        """Match and PnP of the frame against the reference, on a worker thread while the dense
+        term runs (OpenCV releases the interpreter lock; Open3D's kernels use the other core).
+        The optical-flow matcher starts from the prior's guess of the relative pose."""
+        if frame is None or self.features is None or self._reference is None:
+            return None
+        cur = self._extract(frame)
+        if cur is None:
+            return None
+        ref, T_world_ref = self._reference
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="features")
+        return self._worker.submit(
+            self.features.relative_pose, ref, cur, frame.intrinsics, np.linalg.inv(T_world_ref) @ T_guess
+        )
 
     def set_reference(self, T_world_camera: npt.NDArray[np.float64], frame: RgbdFrame | None = None) -> None:
         """The frame just integrated at ``T_world_camera`` becomes the reference of the next frame's feature term.
@@ -190,6 +225,25 @@ class FrameToModelTracker:
         T_guess = np.asarray(T_guess, dtype=np.float64)
         if not np.all(np.isfinite(T_guess)):
             raise InputError("tracking's initial guess contains NaN; the motion prior diverged")
+        pending = self._start_features(frame, T_guess)
+        try:
+            return self._track(stamp_ns, depth, colour, intrinsics, tsdf, T_guess, depth_scale, pending, t0)
+        finally:
+            if pending is not None:
+                pending.cancel()
+
+    def _track(
+        self,
+        stamp_ns: int,
+        depth: o3d.t.geometry.Image,
+        colour: o3d.t.geometry.Image,
+        intrinsics: CameraIntrinsics,
+        tsdf: TsdfMap,
+        T_guess: npt.NDArray[np.float64],
+        depth_scale: float,
+        pending: "Future[FeatureEstimate | None] | None",
+        t0: float,
+    ) -> TrackingResult:
         model: RaycastImages = tsdf.raycast(intrinsics, T_guess, depth_scale, colour=self.uses_colour)
         if self.uses_colour and colour.dtype == o3c.uint8:
             colour = colour.to(o3c.float32, False, 1.0 / 255.0)  # the model's colour is in [0, 1]
@@ -214,11 +268,9 @@ class FrameToModelTracker:
         info, n = point_to_plane_information(model_depth, intrinsics, self.information_stride, self.depth_sigma_m)
         eig, weak = degeneracy(info, n, self.depth_sigma_m, self.degeneracy_threshold)
         T = T_guess @ delta
-        if frame is not None and self.features is not None and self._reference is not None:
-            cur = self._extract(frame)
-            ref, T_world_ref = self._reference
-            est = (self.features.relative_pose(ref, cur, frame.intrinsics, np.linalg.inv(T_world_ref) @ T)
-                   if cur is not None else None)
+        if pending is not None and self._reference is not None:
+            T_world_ref = self._reference[1]
+            est = pending.result()
             if est is not None and self._jump_too_large(np.linalg.inv(T) @ T_world_ref @ est.T_ref_cur):
                 est = None  # a gross mismatch (e.g. repeated texture): keep the dense pose
             self.last_feature_estimate = est

@@ -16,13 +16,15 @@ from slam.modes import AUTO
 from app.settings import SettingsError, load_settings
 from drivers import DriverError
 from drivers.registry import open_source
+from slam.device import check_device
 from slam.types import SlamError
 
 # The documented fast preset: coarser voxels (1.5 cm, truncation 4 voxels) make integration and ray
-# casting cheaper; the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
+# casting cheaper, and the ray cast reads the nearest voxel instead of taking a Newton step onto the
+# TSDF's zero (mapping.raycast_nearest_voxel; 0.0208 against 0.0203 m on tum_fr1_rpy_head); the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
 # descriptors; tracking stays at half resolution, integration at full.
 FAST_PRESET: dict[str, Any] = {
-    "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4},
+    "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4, "refine_raycast": False},
     "tracking": {"feature_matcher": "flow", "feature_count": 500},
 }
 
@@ -49,7 +51,7 @@ def map_command(
     method: Annotated[Optional[str], typer.Option(help="tracking: point-to-plane | intensity | hybrid")] = None,
     voxel_size: Annotated[Optional[float], typer.Option("--voxel-size", help="TSDF voxel size, metres")] = None,
     tracking_scale: Annotated[Optional[float], typer.Option(help="tracking resolution factor (0.5 = half)")] = None,
-    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, optical-flow features (about 1.2x the default's fps)")] = False,
+    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, nearest-voxel ray cast, optical-flow features (about 1.3x the default's fps)")] = False,
     fusion: Annotated[
         str, typer.Option(help=f"use of external data: {AUTO} (fused when the recording has wheels) | {' | '.join(FUSION_CHOICES[1:])}")
     ] = AUTO,
@@ -67,6 +69,7 @@ def map_command(
         if loop_closure is not None:
             overrides["loop_closure"] = {"enabled": loop_closure}
         settings = load_settings(config, overrides)
+        check_device(settings.device)  # before the progress bar and the output folder
         kwargs = {"max_frames": max_frames} if max_frames else {}
         dataset = open_source(source, **kwargs)
         with Progress(

@@ -65,7 +65,7 @@ def _images(depth_m: np.ndarray) -> tuple[o3d.t.geometry.Image, o3d.t.geometry.I
 def _map(corrected: bool = True) -> TsdfMap:
     """The corridor integrated at seven poses; ``corrected=False``: Open3D's own conventions."""
     m = TsdfMap(voxel_size_m=0.02, block_count=4000, trunc_voxels=5.0, depth_max_m=5.0, raycast_weight_threshold=1.0,
-                free_space_blocks=corrected, refine_raycast=corrected, nearest_pixel=corrected)
+                free_space_blocks=corrected, refine_raycast=corrected, nearest_pixel=corrected, nearest_voxel=corrected)
     for i, x in enumerate(np.linspace(0.5, 2.0, 7)):
         d, c = _images(_corridor_depth(_pose(x, 2.0 * (i % 3 - 1))))
         m.integrate(d, c, K, _pose(x, 2.0 * (i % 3 - 1)), SCALE)
