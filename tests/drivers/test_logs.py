@@ -265,3 +265,22 @@ def test_not_an_mcap_file(tmp_path):
     p.write_bytes(b"hello world, not a log")
     with pytest.raises(DriverError, match="not an MCAP file"):
         open_log(p)
+
+
+def test_a_run_through_recording_source_replays_its_inputs(tmp_path, desk):
+    from drivers.logs.mcap_writer import McapRecorder
+    from drivers.logs.tee import RecordingSource
+
+    folder = TumFolderSource.open(desk.root, max_frames=3)
+    path = tmp_path / "session.mcap"
+    with McapRecorder(path, folder.intrinsics, folder.depth_scale, colour_format="jpeg") as rec:
+        tee = RecordingSource(folder, rec)
+        assert len(tee) == 3 and tee.intrinsics == folder.intrinsics
+        live = list(tee)
+        for f in live:
+            rec.write_output(f.stamp_ns, np.eye(4), "ok", "fused")
+    replay = list(open_source(path))
+    assert [f.stamp_ns for f in replay] == [f.stamp_ns for f in live]
+    for a, b in zip(replay, live):
+        assert np.array_equal(a.depth, b.depth)  # depth lossless
+        assert np.abs(a.colour.astype(int) - b.colour.astype(int)).mean() < 4  # colour JPEG
