@@ -89,7 +89,10 @@ class SessionManager:
         ingest = IngestChannel() if source.strip() == "ingest" or "camera=ingest" in source or (
             source.startswith(("tcp://", "serial://")) and "camera=" not in source) else None
         if open_source is None:
-            src = open_session_source(source, self.data_dir, drive=drive, ingest_channel=ingest)
+            try:
+                src = open_session_source(source, self.data_dir, drive=drive, ingest_channel=ingest)
+            except OSError as e:
+                raise SessionError(f"cannot open {source[:80]!r}: {e.strerror or e}") from None
             open_source = lambda: src  # noqa: E731 - opened now so that a bad source is refused at once
             kind = kind or src.kind
         sid = self._new_id()

@@ -247,7 +247,11 @@ def open_session_source(spec: str, data_dir: Path, drive: bool = False, ingest_c
     if "://" in spec and not spec.startswith("file://"):
         return open_live_camera(spec)
     path = Path(spec[len("file://"):] if spec.startswith("file://") else spec)
-    if not path.exists():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError) as e:  # a name too long for the file system, a NUL byte
+        raise SessionError(f"{spec[:80]!r} is not a path fusemap can open on the server ({e.__class__.__name__})") from None
+    if not exists:
         raise SessionError(
             f"{path} does not exist on the server; give sim://corridor|lab|loop, ingest, tcp://HOST:PORT, "
             "serial:///dev/tty..., or the path of a recorded folder or log on the server (or upload it)"
