@@ -38,6 +38,7 @@ import viser
 import viser.transforms as vtf
 
 from slam.map_delta import MapDelta
+from slam.pipeline import FrameOutcome
 from slam.types import CameraIntrinsics
 
 TrackingState = Literal["ok", "degenerate", "lost", "first"]
@@ -68,7 +69,24 @@ class FrameView:
     tracking_state: TrackingState = "ok"
     position_covariance: npt.NDArray[np.float64] | None = None  # (3, 3) m^2, world frame
     colour_thumbnail: npt.NDArray[np.uint8] | None = None  # (h, w, 3) RGB, small (see make_thumbnail)
-    intrinsics: CameraIntrinsics | None = None  # the frustum's shape; None: a 60-degree 4:3 frustum
+    intrinsics: CameraIntrinsics | None = None  # the frustum's shape; None: a 45-degree 4:3 frustum
+
+    @classmethod
+    def from_outcome(
+        cls,
+        outcome: FrameOutcome,
+        colour: npt.NDArray[np.uint8] | None = None,
+        intrinsics: CameraIntrinsics | None = None,
+        T_wheel: npt.NDArray[np.float64] | None = None,
+        position_covariance: npt.NDArray[np.float64] | None = None,
+    ) -> "FrameView":
+        """The view of a ``MappingPipeline.process`` result; ``colour`` (H, W, 3) becomes the thumbnail."""
+        lost = outcome.tracking.status == "lost"
+        return cls(
+            outcome.index, outcome.stamp_ns, outcome.T_world_camera,
+            None if lost else outcome.tracking.T_world_camera, T_wheel, outcome.tracking.status,
+            position_covariance, None if colour is None else make_thumbnail(colour), intrinsics,
+        )
 
 
 def make_thumbnail(colour: npt.NDArray[np.uint8], max_width: int = 160) -> npt.NDArray[np.uint8]:

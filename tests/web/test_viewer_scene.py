@@ -89,8 +89,11 @@ def test_a_new_block_resends_its_chunks_only(desk, viewer):
         assert last.kind == "map" and last.points == len(d.points) > 0
         after = set(view.scene.map_node_names())
         assert before < after and last.nodes == len(after - before)
-        assert probe.wait_for(lambda p: len(p.messages("PointCloudMessage", "/sessions/s2/map/")) > 0, 10.0)
-        sent = {m.name for m in probe.messages()[seen:] if m.type == "PointCloudMessage"}
+        def new_clouds(p: ViewerProbe) -> list:
+            return [m for m in p.messages()[seen:] if m.type == "PointCloudMessage"]
+
+        assert probe.wait_for(lambda p: len(new_clouds(p)) >= last.nodes, 20.0)
+        sent = {m.name for m in new_clouds(probe)}
         assert sent == after - before  # no old chunk went over the wire again
         assert sum(m.points for m in probe.messages()[seen:] if m.type == "PointCloudMessage") == len(d.points)
         assert last.points < view.scene.map_points()
@@ -196,3 +199,14 @@ def test_null_viewer_has_the_same_methods():
     nv = NullViewer("127.0.0.1", 8080).session("x", "y")
     nv.update_frame(None)  # type: ignore[arg-type]
     nv.update_map(None)
+
+
+def test_frame_view_from_a_pipeline_outcome(desk):
+    from web.scene import FrameView
+
+    o, f = desk.outcomes[-1], desk.frames[-1]
+    fv = FrameView.from_outcome(o, f.colour, f.intrinsics)
+    assert fv.index == o.index and fv.stamp_ns == o.stamp_ns and fv.tracking_state == o.tracking.status
+    assert np.array_equal(fv.T_world_camera, o.T_world_camera)
+    assert fv.colour_thumbnail.shape == (120, 160, 3) and fv.colour_thumbnail.dtype == np.uint8
+    assert fv.T_visual is not None and fv.position_covariance is None
