@@ -435,6 +435,7 @@ class NullViewer:
 
     url = ""
     port = 0
+    shown: str | None = None
 
     def __init__(self, *args: object, **kwargs: object) -> None: ...
 
