@@ -27,7 +27,7 @@ import numpy.typing as npt
 import open3d as o3d
 
 from slam.config import LoopClosureConfig
-from slam.features import FeatureOdometry
+from slam.features import FeatureFrame, FeatureOdometry
 from slam.keyframes import Keyframe, KeyframeSelector, sparse_cloud, thumbnail_descriptor
 from slam.mapping import TsdfMap
 from slam.place_recognition import Match, PlaceRecognizer, Rejection
@@ -104,6 +104,7 @@ class LoopCloser:
         self._kf_covariance: dict[int, npt.NDArray[np.float64] | None] = {}
         self._pending: list[tuple[Keyframe, Keyframe, Match, npt.NDArray[np.float64]]] = []
         self.optimisations = 0
+        self._frame_features: FeatureFrame | None = None
         self.seconds = 0.0  # spent in the back end (keyframes, loops, submaps), for the summary
 
     @classmethod
@@ -135,15 +136,18 @@ class LoopCloser:
     def after_integration(
         self, index: int, frame: RgbdFrame, depth: o3d.t.geometry.Image, colour: o3d.t.geometry.Image,
         T_odom_camera: npt.NDArray[np.float64], pose_covariance: npt.NDArray[np.float64] | None = None,
+        features: object | None = None,
     ) -> LoopClosure | None:
         """Book-keeping after ``frame`` (prepared) was integrated at ``T_odom_camera``; the loop accepted now, if any.
 
+        ``features``: the tracker's ORB keypoints of this frame, reused for a keyframe when given.
         ``pose_covariance``: (6, 6) covariance of the pose the fusion filter gave the frame, world-frame
         (dp, dtheta) of its base, where a rig with wheels and IMU exists; odometry edges then carry
         the filter's information instead of the point clouds'.
         """
         t0 = time.perf_counter()
         try:
+            self._frame_features = features if isinstance(features, FeatureFrame) and features.stamp_ns == frame.stamp_ns else None
             return self._after_integration(index, frame, depth, colour, T_odom_camera, pose_covariance)
         finally:
             self.seconds += time.perf_counter() - t0
@@ -187,7 +191,9 @@ class LoopCloser:
         return closed
 
     def _describe(self, index: int, frame: RgbdFrame, depth_m: npt.NDArray[np.float32], T: npt.NDArray[np.float64]) -> Keyframe:
-        feats = self.features.extract(np.asarray(frame.colour), depth_m, frame.intrinsics, frame.stamp_ns)
+        feats = self._frame_features
+        if feats is None or not feats.descriptors.any():  # none, or optical-flow corners without descriptors
+            feats = self.features.extract(np.asarray(frame.colour), depth_m, frame.intrinsics, frame.stamp_ns)
         feats = type(feats)(feats.pixels, feats.descriptors, feats.points, feats.stamp_ns, None)  # no image kept
         pts, nrm = sparse_cloud(depth_m, frame.intrinsics)
         submap = self.map.active.id
@@ -338,6 +344,7 @@ class LoopCloser:
         if not self.keyframes:
             return None
         depth_m = np.asarray(frame.depth, dtype=np.float32) / np.float32(frame.depth_scale)
+        self._frame_features = None  # (those of the last integrated frame)
         q = self._describe(index, frame, depth_m, np.eye(4))
         query = Keyframe(-1, index, frame.stamp_ns, np.eye(4), -1, q.features, q.descriptor, q.points, q.normals, self._travelled)
         found = self.relocalizer.locate(query, self.keyframes, {k.id: self.graph.poses[k.id] for k in self.keyframes})

@@ -234,7 +234,7 @@ class MappingPipeline:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
         if self.loop is not None:
             if result.status != "lost" or relocalized:
-                closed = self.loop.after_integration(index, f, depth, colour, T, self._prior_pose_covariance())
+                closed = self.loop.after_integration(index, f, depth, colour, T, self._prior_pose_covariance(), p.features)
             T = self.loop.world_pose(T)
         self._count += 1
         # seconds per stage of this frame: (1) prepare, (2-3) predict and track, (4) fuse, (5) integrate
