@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 from hypothesis import seed as fixed_seed  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 from tests.fuzz.targets import TARGETS, Tally, one_case  # noqa: E402
 
@@ -45,16 +46,30 @@ def _where(err: BaseException) -> str:
     return f"{Path(f.filename).relative_to(ROOT) if f.filename.startswith(str(ROOT)) else f.filename}:{f.lineno}"
 
 
-def fuzz(target, cases: int, slow_s: float, seed: int) -> Outcome:
+def fuzz(target, cases: int, slow_s: float, seed: int, batch: int, budget_s: float = float("inf"),
+         checkpoint=None) -> Outcome:
+    """``cases`` inputs, drawn ``batch`` to a hypothesis example (its per-example overhead is most of
+    the time of a fast parser); each input is one case."""
     tally = Tally()
     out = Outcome(tally, 0.0, 0.0)
+    t0 = time.perf_counter()
 
     @settings(
-        max_examples=cases, deadline=None, database=None, derandomize=False, phases=[Phase.generate],
+        max_examples=10 * cases, deadline=None, database=None, derandomize=False, phases=[Phase.generate],
         suppress_health_check=list(HealthCheck),
     )
-    @given(target.strategy)
-    def case(value) -> None:
+    @given(st.lists(target.strategy, min_size=1, max_size=batch))
+    def example(values) -> None:
+        for value in values:
+            if tally.cases < cases:
+                one(value)
+                if checkpoint is not None and tally.cases % 5000 == 0:
+                    out.seconds = time.perf_counter() - t0
+                    checkpoint(out)
+        if tally.cases >= cases or time.perf_counter() - t0 > budget_s:
+            raise Enough
+
+    def one(value) -> None:
         t0 = time.perf_counter()
         try:
             one_case(target, value, tally)
@@ -64,14 +79,20 @@ def fuzz(target, cases: int, slow_s: float, seed: int) -> Outcome:
             first["count"] += 1
         dt = time.perf_counter() - t0
         out.slowest_s = max(out.slowest_s, dt)
-        if dt > slow_s:
+        if dt > slow_s and tally.cases > 1:  # the first case pays for imports and caches
             first = out.crashes.setdefault(f"slow (> {slow_s} s)", {"count": 0, "message": f"{dt:.2f} s", "input": repr(value)[:300]})
             first["count"] += 1
 
-    t0 = time.perf_counter()
-    fixed_seed(seed)(case)()
+    try:
+        fixed_seed(seed)(example)()
+    except Enough:
+        pass
     out.seconds = time.perf_counter() - t0
     return out
+
+
+class Enough(Exception):
+    """The number of cases is reached (stops hypothesis early)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,13 +101,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-t", "--target", action="append", help="only these targets (repeatable)")
     ap.add_argument("--slow-s", type=float, default=2.0, help="a case slower than this counts as a hang")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch", type=int, default=10, help="inputs drawn per hypothesis example")
+    ap.add_argument("--budget-min", type=float, default=float("inf"), help="stop a parser after this many minutes")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fuzz.md")
+    ap.add_argument("--merge", action="store_true", help="keep the other parsers' rows of an earlier run (its .json)")
     args = ap.parse_args(argv)
     chosen = [t for t in TARGETS if not args.target or t.name in args.target]
     results = {}
+    earlier = args.out.with_suffix(".json")
+    if args.merge and earlier.is_file():
+        results = {k: v for k, v in json.loads(earlier.read_text()).items() if k in {t.name for t in TARGETS}}
     for t in chosen:
         print(f"{t.name}: {args.cases} cases ...", flush=True)
-        o = fuzz(t, args.cases, args.slow_s, args.seed)
+        def checkpoint(o: Outcome, t=t) -> None:  # the figures so far, in case the run is cut short
+            results[t.name] = _row(t, o, partial=True)
+            write(args, results)
+
+        o = fuzz(t, args.cases, args.slow_s, args.seed, args.batch, args.budget_min * 60, checkpoint)
         crashes = sum(c["count"] for c in o.crashes.values())
         print(
             f"  {o.tally.cases} cases in {o.seconds:.0f} s: {o.tally.accepted} accepted, {o.tally.rejected} rejected "
@@ -95,14 +126,19 @@ def main(argv: list[str] | None = None) -> int:
         )
         for kind, c in o.crashes.items():
             print(f"  CRASH {kind} x{c['count']}: {c['message'][:160]} <- {c['input'][:160]}", flush=True)
-        results[t.name] = {
-            "what": t.what, "cases": o.tally.cases, "accepted": o.tally.accepted, "rejected": o.tally.rejected,
-            "crashes": crashes, "crash_kinds": o.crashes, "distinct_messages": len(o.tally.messages),
-            "distinct_kinds": len(o.tally.templates), "seconds": round(o.seconds, 1), "slowest_case_s": round(o.slowest_s, 3),
-            "top_kinds": o.tally.templates.most_common(12),
-        }
+        results[t.name] = _row(t, o, partial=False)
     write(args, results)
     return 1 if any(r["crashes"] for r in results.values()) else 0
+
+
+def _row(t, o: Outcome, partial: bool) -> dict:
+    return {
+        "what": t.what, "cases": o.tally.cases, "accepted": o.tally.accepted, "rejected": o.tally.rejected,
+        "crashes": sum(c["count"] for c in o.crashes.values()), "crash_kinds": dict(o.crashes),
+        "distinct_messages": len(o.tally.messages), "distinct_kinds": len(o.tally.templates),
+        "seconds": round(o.seconds, 1), "slowest_case_s": round(o.slowest_s, 3),
+        "top_kinds": o.tally.templates.most_common(12), "partial": partial,
+    }
 
 
 def write(args, results: dict) -> None:
@@ -110,10 +146,13 @@ def write(args, results: dict) -> None:
     cmd = "nice -n 10 .venv/bin/python bench/fuzz.py" + (f" -n {args.cases}" if args.cases != 100_000 else "") + "".join(
         f" -t {t}" for t in args.target or []
     )
+    for name, r in results.items():
+        r.setdefault("command", cmd)
     lines = [
         "# Fuzzing the parsers of outside input",
         "",
-        f"Command: `{cmd}` (hypothesis, seed {args.seed}; targets and strategies in `tests/fuzz/targets.py`).",
+        f"Commands: {', '.join(sorted({'`' + r['command'] + '`' for r in results.values()}))} (hypothesis, seed {args.seed}; "
+        "targets and strategies in `tests/fuzz/targets.py`; `--merge` keeps the rows of earlier runs).",
         f"Machine: {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
         "",
@@ -126,7 +165,8 @@ def write(args, results: dict) -> None:
     for name, r in results.items():
         lines.append(
             f"| {name} | {r['what']} | {r['cases']} | {r['accepted']} | {r['rejected']} | {r['crashes']} | "
-            f"{r['distinct_messages']} | {r['distinct_kinds']} | {r['slowest_case_s']:.3f} s | {r['seconds']:.0f} s |"
+            f"{r['distinct_messages']} | {r['distinct_kinds']} | {r['slowest_case_s']:.3f} s | {r['seconds']:.0f} s"
+            f"{' (running)' if r.get('partial') else ''} |"
         )
     for name, r in results.items():
         lines += ["", f"## {name}: most frequent kinds of rejection", ""]

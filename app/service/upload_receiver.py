@@ -9,6 +9,7 @@ import re
 import shutil
 import stat
 import zipfile
+import zlib
 from collections.abc import AsyncIterator
 from pathlib import Path
 
@@ -106,7 +107,11 @@ def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
     other files stay as they are. Returns the folder or file to open."""
     if not zipfile.is_zipfile(archive):
         return archive
-    with zipfile.ZipFile(archive) as z:
+    try:
+        opened = zipfile.ZipFile(archive)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:  # is_zipfile only looks at the end record
+        raise UploadRefused(f"the zip is damaged: {e}") from None
+    with opened as z:
         total = 0
         root = dest.resolve()
         for info in z.infolist():
@@ -122,7 +127,7 @@ def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
                 raise UploadTooLarge(f"the zip unpacks to over {max_bytes / 1e6:.0f} MB; refused")
         try:
             z.extractall(dest)
-        except (zipfile.BadZipFile, OSError, EOFError) as e:
+        except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError, ValueError, zlib.error) as e:
             raise UploadRefused(f"the zip is damaged: {e}") from None
     archive.unlink()
     return dataset_root(dest)

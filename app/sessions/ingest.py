@@ -60,8 +60,8 @@ def parse_binary(msg: bytes, max_bytes: int) -> RawFrame:
         raise IngestError(f"frame header length {n} does not fit the message of {len(msg)} bytes")
     try:
         h = json.loads(msg[8 : 8 + n].decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise IngestError(f"frame header is not UTF-8 JSON: {e}") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:  # ValueError: JSON, or an integer of > 4300 digits
+        raise IngestError(f"frame header is not UTF-8 JSON: {str(e)[:200]}") from None
     if not isinstance(h, dict):
         raise IngestError("frame header must be a JSON object")
     stamp = _int(h, "stamp_ns")
@@ -93,7 +93,7 @@ def _int(d: dict, key: str) -> int:
 def _vec(d: dict, key: str, n: int) -> np.ndarray:
     try:
         a = np.asarray(d.get(key), dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise IngestError(f"{key} must be a list of {n} numbers") from None
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise IngestError(f"{key} must be a list of {n} finite numbers, got {d.get(key)!r}")
@@ -112,7 +112,7 @@ def pose_from_json(d: dict, default_stamp_ns: int | None = None) -> PoseStamped:
     if d.get("T") is not None:
         try:
             T = np.asarray(d["T"], dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise IngestError("T must be a 4x4 matrix of numbers") from None
     else:
         p = _vec(d, "position", 3)
@@ -125,7 +125,7 @@ def pose_from_json(d: dict, default_stamp_ns: int | None = None) -> PoseStamped:
         T[:3, 3] = p
     try:
         C = np.asarray(d.get("covariance", np.eye(6) * 1e-4), dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise IngestError("covariance must be a 6x6 matrix of numbers") from None
     frame_id = d.get("frame_id", "map")
     if not isinstance(frame_id, str) or not frame_id:
@@ -140,8 +140,8 @@ def parse_text(msg: str) -> Any:
     """A JSON message: a sample (ticks, IMU, pose), a camera description, or ``end``."""
     try:
         d = json.loads(msg)
-    except json.JSONDecodeError as e:
-        raise IngestError(f"text message is not JSON: {e}") from None
+    except (ValueError, RecursionError) as e:  # ValueError: JSON, or an integer of > 4300 digits
+        raise IngestError(f"text message is not JSON: {str(e)[:200]}") from None
     if not isinstance(d, dict) or not isinstance(d.get("type"), str):
         raise IngestError('text message must be a JSON object with a "type" (camera, ticks, imu, pose, end)')
     t = d["type"]
@@ -186,7 +186,7 @@ def camera_from_json(d: dict) -> CameraAnnouncement:
             wheel = WheelCalibration(**r["wheel"]) if isinstance(r.get("wheel"), dict) else None
             rig = Rig(wheel, np.asarray(r.get("T_base_camera", np.eye(4)), dtype=np.float64),
                       np.asarray(r.get("T_base_imu", np.eye(4)), dtype=np.float64))
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:
             raise IngestError(f"camera message's rig: {e}") from None
         if rig.T_base_camera.shape != (4, 4) or rig.T_base_imu.shape != (4, 4):
             raise IngestError("rig mounts T_base_camera and T_base_imu must be 4x4 matrices")

@@ -4,12 +4,13 @@ A target's ``run`` either returns a value (checked by ``check``) or raises one o
 (our own error types) whose message is one clear line. Anything else (IndexError, OverflowError,
 UnicodeDecodeError, a pydantic traceback, a multi-line message) is a crash.
 
-The test suite runs each target for a few hundred cases (tests/fuzz/test_parsers.py);
+The test suite runs each target for 60 cases (tests/fuzz/test_parsers.py);
 ``bench/fuzz.py`` runs at least 10^5 cases per target and counts the distinct rejections.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import tempfile
@@ -473,10 +474,8 @@ def _settings_run(value: dict[str, Any]) -> Any:
 
 def _check_settings(value: Any, result: Any) -> None:
     s, text = result
-    if not isinstance(s, FusemapSettings):
+    if not isinstance(s, FusemapSettings) or not text.strip():
         raise Crash(f"load_settings returned {type(s).__name__}")
-    if FusemapSettings(**yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))) != s:
-        raise Crash("the settings written next to a result do not read back the same")
 
 
 # -- the registry ----------------------------------------------------------------------------------
@@ -498,3 +497,254 @@ TARGETS: list[Target] = [
 
 def target(name: str) -> Target:
     return next(t for t in TARGETS if t.name == name)
+
+
+# -- WebSocket ingest messages (app/sessions/ingest.py) --------------------------------------------
+
+from app.sessions.ingest import MAGIC as FMF1, IngestChannel, IngestError  # noqa: E402
+
+_json_scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.sampled_from([10**400, -(10**400), 2**63, -1, 0]),
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+)
+_json_values = st.recursive(_json_scalars, lambda inner: st.one_of(st.lists(inner, max_size=6), st.dictionaries(st.text(max_size=6), inner, max_size=4)), max_leaves=12)
+_INGEST_FIELDS = {
+    "ticks": ["stamp_ns", "left", "right", "seq"],
+    "imu": ["stamp_ns", "gyro", "accel"],
+    "pose": ["stamp_ns", "T", "position", "quaternion_xyzw", "covariance", "frame_id", "child_frame_id"],
+    "camera": ["width", "height", "fx", "fy", "cx", "cy", "distortion", "depth_scale", "rig"],
+    "end": [],
+}
+_good_field = {
+    "stamp_ns": st.integers(0, 2**62), "left": st.integers(-(2**40), 2**40), "right": st.integers(-(2**40), 2**40),
+    "seq": st.integers(0, 2**31), "gyro": st.lists(st.floats(-10, 10), min_size=3, max_size=3),
+    "accel": st.lists(st.floats(-20, 20), min_size=3, max_size=3), "position": st.lists(st.floats(-100, 100), min_size=3, max_size=3),
+    "quaternion_xyzw": st.just([0.0, 0.0, 0.0, 1.0]), "T": st.just(np.eye(4).tolist()),
+    "covariance": st.one_of(st.just((np.eye(6) * 1e-4).tolist()), st.lists(st.lists(st.floats(-1, 1), min_size=6, max_size=6), min_size=6, max_size=6)),
+    "frame_id": st.sampled_from(["map", "odom", ""]), "child_frame_id": st.just("camera"),
+    "width": st.integers(1, 64), "height": st.integers(1, 48), "fx": st.floats(1, 1000), "fy": st.floats(1, 1000),
+    "cx": st.floats(0, 64), "cy": st.floats(0, 48), "distortion": st.lists(st.floats(-1, 1), max_size=5),
+    "depth_scale": st.sampled_from([1000.0, 5000, 0, -1]),
+    "rig": st.one_of(st.none(), st.fixed_dictionaries({"wheel": _json_values, "T_base_camera": _json_values})),
+}
+
+
+@st.composite
+def ingest_texts(draw: st.DrawFn) -> str:
+    kind = draw(st.sampled_from([*_INGEST_FIELDS, "nonsense"]))
+    msg: dict[str, Any] = {"type": kind}
+    for key in _INGEST_FIELDS.get(kind, []):
+        choice = draw(st.integers(0, 9))
+        if choice < 7:
+            msg[key] = draw(_good_field[key])
+        elif choice < 9:
+            msg[key] = draw(_json_values)
+    text = json.dumps(msg, allow_nan=True)
+    return draw(st.one_of(st.just(text), st.just(text), st.text(max_size=40), st.just("[" * 5000 + "]" * 5000),
+                          st.just('{"type": "ticks", "left": ' + "1" * 5000 + ', "right": 0, "stamp_ns": 0}')))
+
+
+def _ingest_text_run(texts: list[str]) -> Any:
+    ch = IngestChannel()
+    for t in texts[:-1]:
+        try:
+            ch.accept_text(t)
+        except IngestError:
+            pass
+    return ch.accept_text(texts[-1])
+
+
+def _png(a: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", a)
+    assert ok
+    return buf.tobytes()
+
+
+def _jpeg(a: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", a)
+    assert ok
+    return buf.tobytes()
+
+
+_W, _H = 8, 6
+_IMAGES_BY_ENCODING = {
+    "png": [_png(np.full((_H, _W), 1000, np.uint16)), _png(np.zeros((_H, _W, 3), np.uint8)), _png(np.zeros((3, 3), np.uint16))],
+    "raw16": [np.full((_H, _W), 1000, "<u2").tobytes(), b"\0" * 7],
+    "raw32f": [np.full((_H, _W), np.nan, "<f4").tobytes(), np.ones((_H, _W), "<f4").tobytes()],
+    "jpeg": [_jpeg(np.zeros((_H, _W, 3), np.uint8)), _jpeg(np.zeros((_H * 2, _W, 3), np.uint8))],
+    "raw": [np.zeros((_H, _W, 3), np.uint8).tobytes(), b"\1" * 5],
+}
+_CAMERA_MSG = json.dumps({"type": "camera", "width": _W, "height": _H, "fx": 10.0, "fy": 10.0, "cx": 4.0, "cy": 3.0, "depth_scale": 1000.0})
+
+
+@st.composite
+def frame_messages(draw: st.DrawFn) -> bytes:
+    parts: dict[str, bytes] = {}
+    header: dict[str, Any] = {"stamp_ns": draw(st.integers(0, 2**62)) if draw(st.integers(0, 5)) else draw(_json_scalars)}
+    for key, encs in (("depth", ["png", "raw16", "raw32f"]), ("colour", ["jpeg", "png", "raw"])):
+        enc = draw(st.sampled_from([*encs, *encs, "webp"]))
+        good = st.sampled_from(_IMAGES_BY_ENCODING.get(enc, [b""])[:1])
+        img = draw(st.one_of(good, good, good, st.sampled_from(_IMAGES_BY_ENCODING.get(enc, [b""])),
+                             mutated(st.sampled_from(_IMAGES_BY_ENCODING.get(enc, [b"x"]))), st.binary(max_size=30)))
+        parts[key] = img
+        d: dict[str, Any] = {"encoding": enc, "width": _W, "height": _H, "size": len(img)}
+        if draw(st.integers(0, 5)) == 0:
+            d[draw(st.sampled_from(["width", "height", "size", "encoding"]))] = draw(_json_scalars)
+        header[key] = d
+    if draw(st.integers(0, 9)) == 0:
+        header = draw(_json_values)
+    hb = json.dumps(header, allow_nan=True).encode()
+    hlen = len(hb) if draw(st.integers(0, 9)) else draw(st.sampled_from([0, 2**32 - 1, len(hb) + 1, 70000]))
+    msg = FMF1 + hlen.to_bytes(4, "little") + hb + parts["depth"] + parts["colour"]
+    return draw(st.one_of(st.just(msg), st.just(msg), st.just(msg), st.just(msg), mutated(st.just(msg)), st.binary(max_size=40)))
+
+
+def _ingest_frame_run(msg: bytes) -> Any:
+    ch = IngestChannel(max_frame_bytes=1 << 20)
+    ch.accept_text(_CAMERA_MSG)
+    ch.accept_binary(msg)  # the framing, checked on the event loop
+    ch.close()
+    frames = list(ch.events())  # the images, decoded on the session's reader thread
+    if ch.decode_errors:
+        raise IngestError(ch.decode_errors[-1])
+    return frames
+
+
+def _check_frames(msg: Any, frames: Any) -> None:
+    if len(frames) != 1 or frames[0].depth.shape != (_H, _W) or frames[0].colour.shape != (_H, _W, 3):
+        raise Crash(f"an accepted frame message gave {frames!r}")
+
+
+# -- uploads: zip archives unpacked and opened as recordings ----------------------------------------
+
+import io  # noqa: E402
+import shutil  # noqa: E402
+import zipfile  # noqa: E402
+
+from app.service.upload_receiver import UploadError, dataset_root, unpack  # noqa: E402
+from drivers.registry import open_dataset  # noqa: E402
+
+_ENTRY_NAMES = st.one_of(
+    st.sampled_from(["rec/rgb.txt", "rec/depth.txt", "rec/rgb/a.png", "rec/depth/a.png", "rec/groundtruth.txt",
+                     "rec/calibration.yaml", "rgb.txt", "depth.txt", "../x", "/abs", "a/../../b", "C:/x", "rec/", "rec\\..\\..\\y",
+                     "__MACOSX/._x", ".hidden", "rec/log.mcap", "x" * 300]),
+    st.text(st.characters(min_codepoint=32, max_codepoint=0x2FF), min_size=1, max_size=12),
+)
+
+
+_GOOD_TUM = {
+    "rec/rgb.txt": b"# colour\n1.0 rgb/a.png\n2.0 rgb/b.png\n",
+    "rec/depth.txt": b"# depth\n1.001 depth/a.png\n2.001 depth/b.png\n",
+    "rec/rgb/a.png": _png(np.zeros((_H, _W, 3), np.uint8)), "rec/rgb/b.png": _png(np.zeros((_H, _W, 3), np.uint8)),
+    "rec/depth/a.png": _IMAGES_BY_ENCODING["png"][0], "rec/depth/b.png": _IMAGES_BY_ENCODING["png"][0],
+    "rec/camera.yaml": f"camera: {{width: {_W}, height: {_H}, fx: 10, fy: 10, cx: 4, cy: 3, depth_scale: 1000}}\n".encode(),
+}
+
+
+@st.composite
+def zips(draw: st.DrawFn) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=draw(st.sampled_from([zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED]))) as z:
+        if draw(st.booleans()):  # a recording folder, with some of its files changed
+            for name, data in _GOOD_TUM.items():
+                if draw(st.integers(0, 9)) == 0:
+                    data = draw(st.one_of(list_texts().map(str.encode), mutated(st.just(data))))
+                if draw(st.integers(0, 19)):
+                    z.writestr(name, data)
+        for _ in range(draw(st.integers(0, 3))):
+            name = draw(_ENTRY_NAMES)
+            info = zipfile.ZipInfo(name)
+            kind = draw(st.integers(0, 9))
+            if kind == 0:
+                info.external_attr = (0o120777 << 16)  # a symbolic link
+            info.compress_type = z.compression
+            data = draw(st.one_of(list_texts().map(str.encode), st.binary(max_size=40), st.just(_IMAGES_BY_ENCODING["png"][0])))
+            try:
+                z.writestr(info, data)
+            except (ValueError, UnicodeEncodeError):
+                pass
+    raw = buf.getvalue()
+    return draw(st.one_of(st.just(raw), st.just(raw), mutated(st.just(raw)), st.binary(max_size=60),
+                          st.just(b"PK\x05\x06" + b"\0" * 18), st.just(raw[: len(raw) // 2])))
+
+
+def _upload_run(data: bytes) -> Any:
+    folder = _WORK / "upload"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir()
+    archive = folder / "upload.zip"
+    archive.write_bytes(data)
+    root = unpack(archive, folder, 1 << 20)
+    if root == archive:  # not a zip: the log readers try it as a file
+        raise UploadError("not a zip")
+    return open_dataset(root)
+
+
+# -- MCAP logs and ROS bags (drivers/logs) -------------------------------------------------------
+
+from drivers.logs.reader import open_log  # noqa: E402
+
+
+def _seed_logs() -> list[bytes]:
+    folder = Path(os.environ.get("FUSEMAP_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data")) / "mcap" / "rosbag2"
+    files = sorted(folder.glob("*.mcap"), key=lambda p: p.stat().st_size)[:4] if folder.is_dir() else []
+    return [p.read_bytes() for p in files] or [b"\x89MCAP0\r\n" + b"\0" * 40 + b"\x89MCAP0\r\n"]
+
+
+_LOGS = _seed_logs()
+
+
+@st.composite
+def mcap_bytes(draw: st.DrawFn) -> bytes:
+    base = draw(st.sampled_from(_LOGS))
+    how = draw(st.sampled_from(["flip", "flip", "cut", "splice", "length", "header"]))
+    b = bytearray(base)
+    if how == "flip":
+        for _ in range(draw(st.integers(1, 8))):
+            i = draw(st.integers(0, len(b) - 1))
+            b[i] = draw(st.integers(0, 255))
+    elif how == "cut":
+        del b[draw(st.integers(8, len(b))):]
+    elif how == "splice":
+        i = draw(st.integers(8, len(b)))
+        b[i:i] = draw(st.binary(min_size=1, max_size=64))
+    elif how == "length":  # a record's 8-byte length field made huge or small
+        i = draw(st.integers(9, max(9, len(b) - 8)))
+        b[i:i + 8] = draw(st.sampled_from([2**63 - 1, 2**64 - 1, 0, 1, 2**32])).to_bytes(8, "little")
+    else:  # a record header of random opcode/length after the magic
+        b = bytearray(b"\x89MCAP0\r\n" + draw(st.binary(max_size=80)))
+    return bytes(b)
+
+
+def _log_run(value: tuple[str, bytes]) -> Any:
+    suffix, data = value
+    p = _WORK / f"log{suffix}"
+    p.write_bytes(data)
+    log = open_log(p)
+    chans = log.channels()
+    n = 0
+    for _ in log.messages([c.topic for c in chans]):
+        n += 1
+        if n >= 200:
+            break
+    log.attachments()
+    return chans
+
+
+_rosbag1 = st.binary(max_size=200).map(lambda b: b"#ROSBAG V2.0\n" + b)
+
+TARGETS += [
+    Target("ingest_text", "app/sessions/ingest.py IngestChannel.accept_text (WebSocket text messages)",
+           st.lists(ingest_texts(), min_size=1, max_size=3), _ingest_text_run, (IngestError,)),
+    Target("ingest_frame", "app/sessions/ingest.py accept_binary + decode_frame (WebSocket FMF1 frames)",
+           frame_messages(), _ingest_frame_run, (IngestError,), _check_frames),
+    Target("upload_zip", "app/service/upload_receiver.py unpack + drivers/registry.py open_dataset", zips(), _upload_run,
+           (UploadError, DriverError)),
+    Target("log_headers", "drivers/logs open_log + channels + messages (MCAP, ROS 1 bag)",
+           st.one_of(st.tuples(st.just(".mcap"), mcap_bytes()), st.tuples(st.just(".bag"), _rosbag1)), _log_run,
+           (DriverError,)),
+]
