@@ -111,7 +111,7 @@ class MappingConfig(_Section):
 class LoopClosureConfig(_Section):
     """Global consistency: keyframes, place recognition, a pose graph and submaps that follow it."""
 
-    enabled: bool = Field(False, description="detect loops, optimise the pose graph and move submaps with it")
+    enabled: bool = Field(True, description="detect loops, optimise the pose graph and move submaps with it")
     backend: Literal["open3d", "gtsam"] = Field("open3d", description="pose-graph optimiser (see docs/GLOBAL.md)")
     keyframe_distance_m: float = Field(0.25, gt=0, description="a new keyframe after this much camera travel")
     keyframe_angle_deg: float = Field(12.0, gt=0, description="... or this much rotation")
