@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import SettingsError as EnvSettingsError
 
 from slam.config import CameraConfig, EngineConfig, LoopClosureConfig, MappingConfig, TrackingConfig
 
@@ -74,11 +75,19 @@ def load_settings(config_file: Path | None = None, overrides: dict[str, Any] | N
     file_values: dict[str, Any] = {}
     if config_file is not None:
         try:
-            file_values = yaml.safe_load(Path(config_file).read_text()) or {}
+            text = Path(config_file).read_text(encoding="utf-8")
+            file_values = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)) or {}  # libyaml: fast, depth-limited
         except (OSError, yaml.YAMLError) as e:
-            raise SettingsError(f"cannot read config file {config_file}: {e}") from e
+            raise SettingsError(f"cannot read config file {config_file}: {' '.join(str(e).split())[:300]}") from e
+        except UnicodeDecodeError:
+            raise SettingsError(f"config file {config_file} is not UTF-8 text; write it as YAML (tracking:, mapping:, ...)") from None
+        except RecursionError:
+            raise SettingsError(f"config file {config_file} nests lists or mappings too deeply to be settings") from None
         if not isinstance(file_values, dict):
             raise SettingsError(f"config file {config_file} must hold a mapping of sections (tracking:, mapping:, ...)")
+        _check_plain(file_values, f"config file {config_file}")
+    if overrides:
+        _check_plain(overrides, "the settings given")
 
     try:
         defaults = FusemapSettings.model_construct().model_dump()
@@ -86,7 +95,46 @@ def load_settings(config_file: Path | None = None, overrides: dict[str, Any] | N
         merged = _deep_merge(_deep_merge(file_values, from_env), overrides or {})
         return FusemapSettings(**merged)
     except ValidationError as e:
-        raise SettingsError(f"invalid settings: {e}") from e
+        raise SettingsError(f"invalid settings: {_one_line(e)}") from None
+    except EnvSettingsError as e:
+        raise SettingsError(f"invalid FUSEMAP_ environment variable: {e}; a whole section is given as JSON") from None
+
+
+_MAX_VALUES = 100_000
+_MAX_DEPTH = 32
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Settings are a finite tree of text-keyed mappings: refuse non-text section names, YAML alias
+    cycles and alias bombs (a few lines expanding to millions of values) with one line each."""
+    for k in value:
+        if not isinstance(k, str):
+            raise SettingsError(f"{where}: section names must be text, got {str(k)[:40]!r}")
+    count = 0
+    stack: list[tuple[Any, frozenset[int]]] = [(value, frozenset())]
+    while stack:
+        v, path = stack.pop()
+        count += 1
+        if count > _MAX_VALUES:
+            raise SettingsError(f"{where} holds more than {_MAX_VALUES} values (YAML aliases expanding?)")
+        if isinstance(v, (dict, list, tuple)):
+            if len(path) >= _MAX_DEPTH:
+                raise SettingsError(f"{where} nests lists or mappings more than {_MAX_DEPTH} deep")
+            if id(v) in path:
+                raise SettingsError(f"{where}: a value contains itself (a YAML alias refers to its own anchor)")
+            items = v.values() if isinstance(v, dict) else v
+            stack.extend((c, path | {id(v)}) for c in items)
+
+
+def _one_line(e: ValidationError) -> str:
+    """pydantic's report as one line: each wrong field, what was wrong, what it got."""
+    parts = []
+    for err in e.errors()[:3]:
+        loc = ".".join(str(x) for x in err["loc"]) or "settings"
+        got = repr(err.get("input"))
+        parts.append(f"{loc}: {err['msg']} (got {got[:40] + '...' if len(got) > 40 else got})")
+    more = f"; and {e.error_count() - 3} more" if e.error_count() > 3 else ""
+    return "; ".join(parts) + more
 
 
 def _diff(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
