@@ -295,15 +295,46 @@ def _imu_samples(data: bytes) -> list[ImuSample]:
 
 
 class AzureKinectCamera:
-    """The live camera through Open3D's ``io.AzureKinectSensor`` (needs Microsoft's libk4a)."""
+    """The live camera through Open3D's ``io.AzureKinectSensor`` (needs Microsoft's libk4a): colour
+    with depth aligned to it by the SDK. Open3D does not expose the device's calibration: pass the
+    intrinsics of the colour mode (``calibration=camera.yaml``; ``fusemap calibrate intrinsics``)."""
 
-    def __init__(self, sensor: Any, index: int) -> None:
+    depth_scale = 1000.0
+
+    def __init__(self, sensor: Any, index: int, intrinsics: CameraIntrinsics | None = None) -> None:
         self._sensor = sensor
         self.index = index
         self.name = f"azure://{index}"
+        self._intrinsics = intrinsics
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        if self._intrinsics is None:
+            raise DriverError(f"{self.name}: give the colour camera's intrinsics (calibration=camera.yaml)")
+        return self._intrinsics
+
+    def __iter__(self) -> Iterator[RgbdFrame]:
+        import time
+
+        K = self.intrinsics
+        i = 0
+        while True:
+            im = self._sensor.capture_frame(True)  # depth aligned to colour
+            if im is None:
+                continue
+            colour = np.asarray(im.color).astype(np.uint8)[:, :, :3]
+            depth = np.asarray(im.depth).astype(np.uint16)
+            yield RgbdFrame(time.time_ns(), colour, depth, self.depth_scale, K, index=i)
+            i += 1
+
+    def rig(self) -> Rig:
+        return Rig()
+
+    def close(self) -> None:
+        self._sensor.disconnect() if hasattr(self._sensor, "disconnect") else None
 
     @classmethod
-    def open(cls, index: int = 0) -> "AzureKinectCamera":
+    def open(cls, index: int = 0, intrinsics: CameraIntrinsics | None = None) -> "AzureKinectCamera":
         import ctypes
 
         try:  # Open3D crashes the process when it cannot load the SDK: look for it first
@@ -328,4 +359,4 @@ class AzureKinectCamera:
                 f"azure://{index}: no Azure Kinect could be opened (is one plugged in, and is Microsoft's Azure Kinect "
                 "SDK, libk4a.so and libdepthengine.so, installed?); recordings (.mkv) open without it"
             )
-        return cls(sensor, index)
+        return cls(sensor, index, intrinsics)

@@ -125,7 +125,7 @@ def _open_azure_live(rest: str, **kw: Any) -> Any:
         index = int(rest) if rest else 0
     except ValueError:
         raise DriverError(f"azure://{rest}: the device index must be a number (azure://0)") from None
-    return AzureKinectCamera.open(index)
+    return AzureKinectCamera.open(index, kw.get("intrinsics"))
 
 
 LIVE: dict[str, Callable[..., Any]] = {

@@ -11,8 +11,8 @@ from slam.types import RgbdFrame
 
 
 class RecordingSource:
-    """``source`` with everything it yields written to ``recorder`` (the other sensors once, when
-    iteration starts). Attributes and methods not named here are the source's."""
+    """``source`` with everything it yields written to ``recorder`` (the other sensors, and a
+    recording's ground truth, once when iteration starts). Attributes and methods not named here are the source's."""
 
     def __init__(self, source: Any, recorder: McapRecorder) -> None:
         self.source = source
@@ -31,6 +31,9 @@ class RecordingSource:
             self.recorder.write_imu(s)
         for p in (self.source.poses() if hasattr(self.source, "poses") else []):
             self.recorder.write_pose(p)
+        gt = self.source.groundtruth() if hasattr(self.source, "groundtruth") else None
+        for stamp, T in zip(gt.stamps_ns.tolist(), gt.poses) if gt is not None else ():
+            self.recorder.write_groundtruth(stamp, T)
         for frame in self.source:
             self.recorder.write_frame(frame)
             yield frame
