@@ -124,8 +124,10 @@ def connect(
 
 def describe_cluster(requested: str = LOCAL) -> Cluster:
     ray = ray_module()
-    ctx = ray.get_runtime_context()
-    address = getattr(ctx, "gcs_address", None) or requested
+    try:
+        address = ray.get_runtime_context().gcs_address or requested
+    except Exception:  # a Ray Client connection (ray://) has no GCS address of its own to show
+        address = requested
     alive = [n for n in ray.nodes() if n.get("Alive")]
     names = sorted({str(n.get("NodeManagerHostname") or n.get("NodeManagerAddress")) for n in alive})
     resources = {k: float(v) for k, v in sorted(ray.cluster_resources().items()) if not k.startswith("node:")}
@@ -280,6 +282,7 @@ class ProgressBoard:
 
 
 _BOARD: Any = None
+_TASK: Any = None  # map_recording as a Ray remote function, made once
 
 
 def _board() -> Any:
@@ -309,8 +312,10 @@ def submit_task(
 ) -> Any:
     """Start ``map_recording`` as a Ray task with its resources declared; returns its ObjectRef.
     A task whose worker or node dies is run again, up to ``max_retries`` times."""
-    ray = ray_module()
-    task = ray.remote(map_recording).options(
+    global _TASK
+    if _TASK is None:
+        _TASK = ray_module().remote(map_recording)
+    task = _TASK.options(
         num_cpus=cpus, num_gpus=gpus or 0, max_retries=max_retries, retry_exceptions=False,
         name=f"map {key}" if key else "map",
     )
@@ -619,7 +624,7 @@ def run_batch(
             ready, pending = ray.wait(pending, num_returns=1, timeout=poll_s)
             _merge_board(records, run_id)
             for ref in ready:
-                rec = refs[ref]
+                rec = refs.pop(ref)  # dropping the last reference frees the result in the object store
                 out = collect(ref)
                 if out.files:
                     target = out_dir / rec.name
@@ -627,6 +632,7 @@ def run_batch(
                         shutil.rmtree(target)
                     out.write(target)
                 _record_output(rec, out)
+                del out, ref
                 report.wall_seconds = time.perf_counter() - t0
                 report.write()
             if on_update:

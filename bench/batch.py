@@ -145,22 +145,35 @@ def _markdown(r: dict) -> str:
         f"Machine: {m['cpus']} CPUs, {m['platform']}, Ray {m['ray']}; load average {m['load_before']} before, "
         f"{m['load_after']} after (the CPUs are shared, so every figure carries that noise).",
         "",
-        f"Medians of {len(r.get('rounds', [0]))} round(s), each running the three ways in turn; every round's wall "
-        "time is in the last column.",
+        f"Medians of {len(r.get('rounds', [0]))} round(s), each running the three ways in turn; the last two columns "
+        "give each round's wall time and the machine's load after it.",
         "",
         "| how | workers | Ray start (s) | jobs (s) | wall (s) | speed-up vs one process (wall) | (jobs only) | wall of each round (s) |",
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
+    loads = {}
+    for rd in r.get("rounds", []):
+        for x in rd:
+            loads.setdefault(x["how"], []).append(x["load"].split()[0])
+    if loads:
+        lines[-2] = lines[-2] + " 1-min load after each round |"
+        lines[-1] = lines[-1] + "---|"
+    busy = [float(v) for vs in loads.values() for v in vs if float(v) > m["cpus"]]
     for row in r["rows"]:
         lines.append(
             f"| {row['how']} | {row['workers']} | {row['start_s']:.1f} | {row['jobs_s']:.1f} | {row['wall_s']:.1f} "
             f"| {anchor / row['wall_s']:.2f}x | {anchor / row['jobs_s']:.2f}x | {', '.join(f'{x:g}' for x in row.get('wall_s_all', [round(row['wall_s'], 1)]))} |"
+            + (f" {', '.join(loads[row['how']])} |" if loads else "")
         )
     ret = r["returned_bytes_per_job"]
     job_s = statistics.mean(r["rows"][-1]["job_seconds"])
     over = [row["how"] for row in r["rows"][1:] if r["rows"][0]["wall_s"] / row["jobs_s"] > row["workers"] * 1.05]
     lines += [
         "",
+        *([f"The load average exceeded the {m['cpus']} CPUs in {len(busy)} of the {sum(map(len, loads.values()))} rows "
+           "(other work on the machine): the workers then share the CPUs with it and a second worker cannot show "
+           "its speed-up; what these rows do show is Ray's fixed cost (the start, each worker's first import).", ""]
+          if busy else []),
         *([f"A speed-up above the worker count ({', '.join(over)}) cannot come from the workers: the machine's load "
            "changed between rows (see the load averages), so read these rows as the order of magnitude only.", ""]
           if over else []),

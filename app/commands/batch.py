@@ -49,6 +49,10 @@ def batch_command(
     fast: Annotated[bool, typer.Option("--fast", help="the fast preset of `fusemap map --fast`")] = False,
     max_frames: Annotated[int, typer.Option(help="stop each recording after N frames (0 = all)")] = 0,
     no_mesh: Annotated[bool, typer.Option("--no-mesh", help="skip mesh extraction")] = False,
+    no_map: Annotated[bool, typer.Option("--no-map", help="do not return map.npz (the TSDF: most of a job's bytes)")] = False,
+    loop_closure: Annotated[
+        Optional[bool], typer.Option("--loop-closure/--no-loop-closure", help="as `fusemap map`: close loops (default: the settings')")
+    ] = None,
     retries: Annotated[int, typer.Option(help="times a job is run again when its worker or node is lost")] = 3,
 ) -> None:
     """Map several recordings at once, one Ray task each; writes what `fusemap map` writes per recording."""
@@ -66,7 +70,10 @@ def batch_command(
     if out.exists() and not out.is_dir():
         fail(f"--out {out} is a file; give a folder")
     try:
-        settings = load_settings(config, _overrides(device, None, None, None, fast))
+        overrides = _overrides(device, None, None, None, fast)
+        if loop_closure is not None:
+            overrides["loop_closure"] = {"enabled": loop_closure}
+        settings = load_settings(config, overrides)
         batch.gpus_for(settings, gpus_per_job)  # refuse a GPU count without CUDA before starting Ray
         with console.status("starting Ray" if not address else f"joining Ray at {address}"):
             cluster = batch.connect(address, num_cpus=workers)
@@ -77,7 +84,7 @@ def batch_command(
         raise typer.Exit(130) from None
     res = ", ".join(f"{cluster.resources.get(k, 0):g} {k}" for k in ("CPU", "GPU") if k in cluster.resources)
     console.print(f"Ray {cluster.ray_version} at {cluster.address}: {cluster.nodes} node(s), {res}; {len(sources)} recording(s)")
-    options = batch.JobOptions(fusion=fusion, max_frames=max_frames, write_mesh=not no_mesh)
+    options = batch.JobOptions(fusion=fusion, max_frames=max_frames, write_mesh=not no_mesh, write_map=not no_map)
     columns = (TextColumn("{task.description}", style="bold"), BarColumn(bar_width=24),
                TextColumn("{task.completed:>4.0f}/{task.fields[total_s]:<4}"), TimeElapsedColumn(), TextColumn("{task.fields[info]}"))
     try:

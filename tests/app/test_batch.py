@@ -33,7 +33,7 @@ def test_batch_on_a_local_ray_maps_the_readable_and_reports_the_missing(fr1_desk
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'fusemap[ray]')")
     out = tmp_path / "b"
     r = subprocess.run([FUSEMAP, "batch", str(fr1_desk9), str(tmp_path / "missing_folder"), "--out", str(out),
-                        "--no-mesh", "--fast", "--workers", "2"], capture_output=True, text=True, timeout=600)
+                        "--no-mesh", "--no-map", "--fast", "--workers", "2"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 1, r.stdout + r.stderr
     d = json.loads((out / "batch.json").read_text())
     assert d["ray"]["requested"] == "local" and d["ray"]["nodes"] == 1 and d["ray"]["resources"]["CPU"] == 2
@@ -42,7 +42,8 @@ def test_batch_on_a_local_ray_maps_the_readable_and_reports_the_missing(fr1_desk
     assert missing["state"] == "failed" and "does not exist" in missing["error"]
     assert d["settings"]["mapping"]["voxel_size_m"] == 0.015  # --fast reached the job
     s = json.loads((out / "tum_fr1_desk_9" / "summary.json").read_text())
-    assert s["frames"] == 9 and "mesh" not in s["files"]
+    assert s["frames"] == 9 and "mesh" not in s["files"] and "map" not in s["files"]
+    assert not (out / "tum_fr1_desk_9" / "map.npz").exists() and done["bytes_returned"] < 100_000
     assert "missing_folder" in r.stderr and "does not exist" in " ".join(r.stderr.split())
 
 

@@ -191,6 +191,14 @@ def test_submit_mapping_gives_the_service_a_handle(head, fr1_desk9, tmp_path):
         assert (tmp_path / "job" / "trajectory.tum").is_file() and (tmp_path / "job" / "mesh.ply").is_file()
         assert json.loads((tmp_path / "job" / "summary.json").read_text())["frames"] == 9
         assert batch.describe_cluster(head.address).address.endswith(head.address.split(":")[1])
+        # a run that fails half-way comes back failed, with the trajectory it kept
+        cfg = tmp_path / "small.yaml"
+        cfg.write_text("mapping:\n  max_blocks: 320\n  block_count: 100\n")  # the desk outgrows it after a few frames
+        small = batch.submit_mapping(fr1_desk9, tmp_path / "small", load_settings(cfg), address=head.address)
+        r3 = small.result(timeout=300)
+        assert r3.state == "failed" and "budget" in r3.error
+        assert 1 <= r3.summary["frames"] < 9
+        assert len(read_tum(tmp_path / "small" / "trajectory.tum")) == r3.summary["frames"]
         gone = batch.submit_mapping(tmp_path / "nope", tmp_path / "nope_out", load_settings(), address=head.address)
         r2 = gone.result(timeout=300)
         assert r2.state == "failed" and "does not exist" in r2.error
