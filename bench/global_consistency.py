@@ -3,7 +3,7 @@ walls, the pose-graph optimisers side by side, relocalization after a gap, memor
 
     .venv/bin/fusemap simulate loop --seed 3 --scale 0.5 --fps 15 --out bench/results/tmp/loop_s3
     nice -n 10 .venv/bin/python bench/global_consistency.py loop bench/results/tmp/loop_s3
-    nice -n 10 .venv/bin/python bench/global_consistency.py laps bench/results/tmp/loop_s3 --laps 3 --budget-mb 400
+    nice -n 10 .venv/bin/python bench/global_consistency.py laps bench/results/tmp/loop_s3 --laps 3 --budgets 0 400
     nice -n 10 .venv/bin/python bench/global_consistency.py gap bench/results/tmp/lab_s1 --gap 30
     .venv/bin/python bench/global_consistency.py report
 
@@ -49,8 +49,6 @@ class Repeated:
         self.source, self.laps, self.drop = source, laps, drop
         self.intrinsics = source.intrinsics
         self.name = getattr(source, "name", "source")
-        frames = list(iter(source)) if laps > 1 else None
-        self._frames = frames
         gt = source.groundtruth()
         self._span = int(gt.stamps_ns[-1] - gt.stamps_ns[0]) + int(1e9 / 15) if gt is not None else 0
 
@@ -64,7 +62,7 @@ class Repeated:
     def __iter__(self):
         k = 0
         for lap in range(self.laps):
-            for f in (self._frames if self._frames is not None else self.source):
+            for f in self.source:  # read again each lap (nothing of the recording is kept)
                 if self.drop and self.drop[0] <= k < self.drop[1]:
                     k += 1
                     continue
@@ -104,8 +102,7 @@ def map_once(src_dir: Path, loop: bool, laps: int = 1, budget_mb: float = 0.0, b
                  "seconds": round(seconds, 1), "fps": round(result.frames / seconds, 3), "lost_frames": result.lost_frames,
                  "ate_rmse_m": round(ate(gt, est).rmse, 5)}
     g, e = associate(gt, est, max_diff_s=0.02)
-    out["end_to_start_drift_m"] = round(_drift(g.poses[0], g.poses[n_lap - 1 if laps == 1 else -1], e.poses[0],
-                                               e.poses[n_lap - 1 if laps == 1 else -1]), 5)
+    out["end_to_start_drift_m"] = round(_drift(g.poses[0], g.poses[-1], e.poses[0], e.poses[-1]), 5)
     per_lap = []
     for lap in range(laps):
         rows = [r for r in per_frame if lap * n_lap <= r[0] < (lap + 1) * n_lap]
@@ -226,25 +223,29 @@ def main() -> None:
     ap.add_argument("part", choices=["loop", "laps", "gap", "walls", "report"])
     ap.add_argument("source", nargs="?")
     ap.add_argument("--laps", type=int, default=3)
-    ap.add_argument("--budget-mb", type=float, default=400.0)
+    ap.add_argument("--budgets", type=float, nargs="+", default=[0.0, 400.0], help="memory budgets to run (0 = none)")
     ap.add_argument("--gap", type=int, default=30)
     a = ap.parse_args()
     cmd = "nice -n 10 .venv/bin/python bench/global_consistency.py " + " ".join(sys.argv[1:])
     if a.part == "report":
         return report()
     src = Path(a.source)
+    path = RESULTS / f"global_{a.part}.json"
     if a.part == "walls":  # a `fusemap map --loop-closure` output folder
         summary = json.loads((src / "summary.json").read_text())
         res = {"command": cmd, "map": str(src), "ate_rmse_m": summary.get("ate_rmse_m"), "walls": walls_of_saved_map(src)}
-    elif a.part == "loop":
-        res = {"command": cmd, "runs": [map_once(src, False), map_once(src, True)]}
-    elif a.part == "laps":
-        res = {"command": cmd, "runs": [map_once(src, True, a.laps, 0.0), map_once(src, True, a.laps, a.budget_mb)]}
     else:
-        n = len(open_source(str(src)))
-        drop = (n // 2, n // 2 + a.gap)
-        res = {"command": cmd, "runs": [map_once(src, True), map_once(src, True, drop=drop)]}
-    path = RESULTS / f"global_{a.part}.json"
+        if a.part == "loop":
+            todo = [dict(loop=False), dict(loop=True)]
+        elif a.part == "laps":
+            todo = [dict(loop=True, laps=a.laps, budget_mb=b) for b in a.budgets]
+        else:
+            n = len(open_source(str(src)))
+            todo = [dict(loop=True), dict(loop=True, drop=(n // 2, n // 2 + a.gap))]
+        res = {"command": cmd, "runs": []}
+        for kw in todo:  # each run written as soon as it is done
+            res["runs"].append(map_once(src, **kw))
+            path.write_text(json.dumps(res, indent=2))
     path.write_text(json.dumps(res, indent=2))
     print(f"wrote {path}")
 
