@@ -14,7 +14,11 @@ def test_map_writes_trajectory_mesh_summary_and_config(fr1_desk9, tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["frames"] == 9 and s["lost_frames"] == 0
     assert s["fps"] > 0 and s["seconds"] > 0
-    assert 0 < s["ate_rmse_m"] < 0.05
+    # against what a camera that never moves scores on these frames (0.036 m, 14 mm / 1.25 deg per frame)
+    still = s["still_camera"]
+    assert still["ate_rmse_m"] > 0.03
+    assert 0 < s["ate_rmse_m"] < 0.35 * still["ate_rmse_m"], (s["ate_rmse_m"], still)
+    assert s["rpe_frame"]["rmse"] < 0.5 * still["rpe_frame_m"]
     assert "rpe_frame" in s and s["rpe_frame"]["n"] == 8
     assert s["settings"]["mapping"]["voxel_size_m"] == 0.015
     traj = read_tum(out / "trajectory.tum")

@@ -2,7 +2,7 @@ import numpy as np
 
 from drivers.tum import TumFolderSource
 from slam.config import EngineConfig, TrackingConfig
-from slam.evaluation import ate
+from slam.evaluation import ate, rpe, still_camera
 from slam.pipeline import MappingPipeline
 from slam.tracking import degeneracy, point_to_plane_information
 from slam.trajectory_io import Trajectory
@@ -48,25 +48,33 @@ def test_frame_to_model_tracking_on_real_frames(fr1_desk9):
     r = p.run(src)
     assert r.frames == 9 and r.lost_frames == 0
     a = ate(src.groundtruth(), Trajectory(r.stamps_ns(), r.poses()))
-    assert a.rmse < 0.03, a.rmse
+    # a camera reported as never moving scores 0.036 m here: tracking must do far better than nothing
+    still = still_camera(src.groundtruth(), r.stamps_ns())
+    assert still["ate_rmse_m"] > 0.03
+    assert a.rmse < 0.35 * still["ate_rmse_m"], (a.rmse, still)
+    rel = rpe(src.groundtruth(), Trajectory(r.stamps_ns(), r.poses()))
+    assert rel.rmse < 0.5 * still["rpe_frame_m"] and rel.rotation.rmse < 0.5 * still["rpe_frame_deg"], (rel.as_dict(), still)
     # tracking reports its quality and the information of the problem
     t = r.outcomes[-1].tracking
     assert 0.3 < t.fitness <= 1.0 and t.inlier_rmse > 0
     assert np.linalg.eigvalsh(t.information).min() > 0
 
 
-def test_a_bad_initial_guess_is_reported_lost_not_integrated_blindly(fr1_desk9):
+def test_a_bad_initial_guess_is_reported_lost_with_the_guess_as_its_pose(fr1_desk9):
     src = TumFolderSource.open(fr1_desk9, max_frames=3)
     p = MappingPipeline.from_config(src.intrinsics, EngineConfig(tracking=TrackingConfig(scale=0.5)))
     frames = list(src)
     p.process(frames[0])
+    images = p._images(*_prep(p, frames[1]))
+    # from the right place the same frame tracks
+    near = p.tracker.track(frames[1].stamp_ns, *images, p.track_intrinsics, p.map, np.eye(4), 5000.0)
+    assert near.status in ("ok", "degenerate") and near.fitness > 0.5
     far = np.eye(4)
     far[:3, 3] = [3.0, 0, 0]  # 3 m off: nothing of the model is in view
-    model_depth_before = p.map.frames_integrated
-    result = p.tracker.track(frames[1].stamp_ns, *p._images(*_prep(p, frames[1])), p.track_intrinsics, p.map, far, 5000.0)
-    assert result.status == "lost"
+    result = p.tracker.track(frames[1].stamp_ns, *images, p.track_intrinsics, p.map, far, 5000.0)
+    assert result.status == "lost" and not result.ok
     assert np.allclose(result.T_world_camera, far)
-    assert p.map.frames_integrated == model_depth_before
+    assert result.fitness < 0.15 and not result.information.any()
 
 
 def _prep(p, frame):
