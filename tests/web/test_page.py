@@ -242,7 +242,13 @@ def test_upload_shows_progress_to_100_then_mesh_downloads_and_loads(page, servic
         seen.append(v)
         return v >= 100 and "100 %" in page.get_by_test_id("upload-status").inner_text()
 
-    wait_for(progress, 300, "the upload's progress bar did not reach 100 %", poll_s=0.1)
+    end = time.monotonic() + 300
+    while not progress():
+        if time.monotonic() > end:
+            s = service["api"].get(f"/sessions/{sid}").json()
+            pytest.fail(f"the upload's progress bar stopped at {seen[-1]} ('{page.get_by_test_id('upload-status').inner_text()}'); "
+                        f"session {s['state']} {s['progress']} {s['error']}")
+        page.wait_for_timeout(100)
     page.get_by_test_id("state").filter(has_text="done").wait_for(timeout=120000)
     page.get_by_test_id("upload-status").filter(has_text="mapped 100 %").wait_for(timeout=10000)
     assert service["api"].get(f"/sessions/{sid}").json()["state"] == "done"

@@ -239,7 +239,7 @@
     $("tracking-state").className = `value badge track-${ts}`;
     $("dropped").textContent = has ? String(s.dropped_frames || 0) : "0";
     $("progress").textContent = has && typeof s.progress === "number" ? `${Math.round(s.progress * 100)} %` : (has ? "live" : "–");
-    $("lost-spans").textContent = has && s.lost_spans && s.lost_spans.length ? s.lost_spans.map((p) => `${p[0]}–${p[1]}`).join(", ") : "none";
+    $("lost-spans").textContent = has ? spans(s.lost_spans) : "–";
     $("session-error").textContent = has && s.error ? s.error : "";
     const active = has && (s.state === "running" || s.state === "queued");
     $("stop").disabled = !active;
@@ -250,6 +250,13 @@
       : "Start a session with 'drive' ticked (e.g. sim://lab?drive=1) to drive it.";
     document.querySelector("#fusion-form button[type=submit]").disabled = !active;
     if (has && ui.uploadSession === s.id) showUploadProgress(s);
+  }
+
+  function spans(list) {
+    if (!list || !list.length) return "none";
+    const last = list.slice(-2).map((p) => (p[0] === p[1] ? `${p[0]}` : `${p[0]}–${p[1]}`)).join(", ");
+    const frames = list.reduce((n, p) => n + p[1] - p[0] + 1, 0);
+    return list.length > 2 ? `${list.length} spans, ${frames} frames; last ${last}` : last;
   }
 
   async function loadPose(id) {
@@ -376,6 +383,7 @@
       }
       ui.uploadSession = body.session_id;
       setUpload(0, "uploaded; mapping 0 %");
+      followUpload(body.session_id);
       refreshSessions().then(() => select(body.session_id));
     };
     xhr.onerror = () => setUpload(0, "upload failed: the service could not be reached");
@@ -383,7 +391,17 @@
     xhr.send(form);
   }
 
+  // The job's progress, whichever session is selected meanwhile.
+  async function followUpload(id) {
+    while (ui.token && ui.uploadSession === id) {
+      try { showUploadProgress(await api(`/sessions/${id}`)); }
+      catch (e) { if (e instanceof Unauthorized) return; }
+      await new Promise((r) => setTimeout(r, 500));
+    }
+  }
+
   function showUploadProgress(s) {
+    if (s.id !== ui.uploadSession) return;
     if (s.state === "failed" || s.state === "interrupted" || s.state === "stopped") {
       setUpload($("upload-progress").value, `mapping ${s.state}${s.error ? ": " + s.error : ""}`);
       ui.uploadSession = null;
@@ -412,6 +430,10 @@
     force_every: "forcing period (frames)",
   };
 
+  function shortNumber(x) {
+    return typeof x === "number" ? String(Number(x.toPrecision(6))) : String(x);
+  }
+
   function renderFusion(f) {
     ui.fusion = f;
     if (f.mode) $("fusion-mode").value = f.mode;
@@ -426,13 +448,13 @@
       input.step = "any";
       input.name = name;
       input.setAttribute("data-testid", `fusion-param-${name}`);
-      if (value !== null && value !== undefined) input.value = String(value);
+      if (value !== null && value !== undefined) input.value = shortNumber(value);
       const r = ranges[name];
       if (r) { input.min = String(r[0]); input.max = String(r[1]); input.title = `${r[0]} – ${r[1]}`; }
       label.appendChild(input);
       box.appendChild(label);
     }
-    const params = Object.entries(f.params || {}).map(([k, v]) => `${k}=${v}`).join(", ");
+    const params = Object.entries(f.params || {}).map(([k, v]) => `${k}=${shortNumber(v)}`).join(", ");
     $("fusion-state").textContent = `${f.mode}${params ? " · " + params : ""}`;
   }
 
@@ -448,7 +470,7 @@
       if (input.value === "") continue;
       const v = Number(input.value);
       const old = ui.fusion && ui.fusion.params ? ui.fusion.params[input.name] : undefined;
-      if (old === undefined || Number(old) !== v) params[input.name] = v;
+      if (old === undefined || shortNumber(old) !== input.value.trim()) params[input.name] = v;
     }
     if (Object.keys(params).length) body.params = params;
     if (!Object.keys(body).length) { $("fusion-error").textContent = "Nothing changed."; return; }
