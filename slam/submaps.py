@@ -106,7 +106,10 @@ class SubmapMap:
         self.memory_budget_mb = memory_budget_mb
         self._spill_dir = Path(spill_dir) if spill_dir else None
         self._own_spill_dir = False
-        self.submaps: list[Submap] = [Submap(0, 0, make_tsdf(), np.eye(4))]
+        # called with the block keys of every integration into any submap (``TsdfMap.block_listeners``;
+        # all submaps share the odometry frame, so a live view's block keys stay meaningful)
+        self.block_listeners: list = []
+        self.submaps: list[Submap] = [Submap(0, 0, self._new_tsdf(), np.eye(4))]
         self.generation = 0  # bumped whenever submaps move (a loop closure): a live view redraws
         self.spilled = 0
         self.loaded = 0
@@ -165,16 +168,21 @@ class SubmapMap:
     ) -> RaycastImages:
         return self._tsdf.raycast(intrinsics, T_odom_camera, depth_scale, colour)
 
+    def _new_tsdf(self, tsdf: TsdfMap | None = None) -> TsdfMap:
+        t = tsdf if tsdf is not None else self._make()
+        t.block_listeners = self.block_listeners
+        return t
+
     def use_first(self, tsdf: TsdfMap) -> None:
         """Make ``tsdf`` the first submap's grid (before anything was integrated)."""
         first = self.submaps[0]
         if len(self.submaps) == 1 and first.tsdf is not None and first.tsdf.empty:
-            first.tsdf = tsdf
+            first.tsdf = self._new_tsdf(tsdf)
 
     # -- submaps --------------------------------------------------------------------------------
     def start_submap(self, anchor_keyframe: int, T_world_odom: npt.NDArray[np.float64]) -> Submap:
         """A new, empty active submap; the previous one stays as it is (and may go to disk)."""
-        s = Submap(len(self.submaps), anchor_keyframe, self._make(), T_world_odom)
+        s = Submap(len(self.submaps), anchor_keyframe, self._new_tsdf(), T_world_odom)
         self.submaps.append(s)
         return s
 

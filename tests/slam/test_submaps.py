@@ -87,3 +87,21 @@ def test_submaps_beyond_the_budget_go_to_disk_and_the_mesh_still_has_them(tmp_pa
     saved = sm.save(tmp_path / "out" / "map.npz")
     assert saved.is_file() and (tmp_path / "out" / "map_submaps" / "submaps.json").is_file()
     assert TsdfMap.load(saved).grid.hashmap().size() > 0
+
+
+def test_a_live_view_tracking_the_facade_sees_every_submap_integrate():
+    from slam.map_delta import MapChangeTracker
+
+    sm = SubmapMap(_make)
+    tracker = MapChangeTracker(sm)  # type: ignore[arg-type]  (the facade has TsdfMap's members)
+    d, c = _wall()
+    sm.integrate(d, c, K, np.eye(4), 5000.0)
+    first = tracker.delta()
+    assert first is not None and len(first.points) > 100
+    sm.start_submap(1, np.eye(4))
+    sm.integrate(d, c, K, np.eye(4), 5000.0)
+    sm.integrate(d, c, K, np.eye(4), 5000.0)
+    second = tracker.delta()
+    assert second is not None and len(second.points) > 100
+    # the second submap's surface, where the first's was
+    assert np.abs(np.median(second.points, axis=0) - np.median(first.points, axis=0)).max() < 0.05
