@@ -23,6 +23,12 @@ mapping worker). That thread integrates frames and calls ``delta()`` about once 
 and must be called from that thread too. ``MapDelta`` holds only NumPy arrays and may be
 handed to any other thread.
 
+With loop closure the pipeline's map is a ``slam.submaps.SubmapMap``: integration writes the
+active submap, whose grid a delta reads, its points placed in the world by ``T_world_active``
+(block keys stay in the shared odometry frame). When a loop closure moves the submaps (their
+``generation`` changes), the next ``delta()`` is a full snapshot of every submap in memory,
+each placed by its own ``T_world_odom``, for the viewer to redraw everything.
+
 A block whose surface vanished (free space carved through it, or a block of free space that
 never had one) is listed with a count of 0: a viewer removes what it drew for it.
 """
@@ -36,9 +42,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import open3d as o3d
 import open3d.core as o3c
 
 from slam.mapping import TsdfMap
+from slam.submaps import SubmapMap
 from slam.types import InputError
 
 # a block's crossings also read one face of its +x, +y and +z neighbours
@@ -97,7 +105,7 @@ class MapDelta:
 class MapChangeTracker:
     """Which voxel blocks of a ``TsdfMap`` changed, and their surface; see the module docstring."""
 
-    def __init__(self, tsdf: TsdfMap, weight_threshold: float = 3.0, point_stride: int = 2) -> None:
+    def __init__(self, tsdf: TsdfMap | SubmapMap, weight_threshold: float = 3.0, point_stride: int = 2) -> None:
         if point_stride < 1 or tsdf.block_resolution % point_stride:
             raise InputError(
                 f"point_stride must divide the block resolution ({tsdf.block_resolution}), got {point_stride}"
@@ -108,6 +116,7 @@ class MapChangeTracker:
         self._lock = threading.Lock()
         self._dirty: list[npt.NDArray[np.int64]] = []
         self._seq = 0
+        self._generation = getattr(tsdf, "generation", 0)
         tsdf.block_listeners.append(self._on_integrate)
 
     @property
@@ -131,38 +140,64 @@ class MapChangeTracker:
             return len(np.unique(np.concatenate(self._dirty))) if self._dirty else 0
 
     def delta(self) -> MapDelta | None:
-        """The surface of the blocks written since the last call; None when nothing was."""
+        """The surface of the blocks written since the last call; None when nothing was.
+
+        When the map's submaps moved since the last call (a loop closure: ``generation`` of a
+        ``slam.submaps.SubmapMap`` changed), the whole map is returned instead (``full``).
+        """
         with self._lock:
             dirty, self._dirty = self._dirty, []
+        generation = getattr(self.tsdf, "generation", 0)
+        if generation != self._generation:
+            self._generation = generation
+            self._seq += 1
+            return self._snapshot(self._seq)
         if not dirty:
             return None
         t0 = time.perf_counter()
-        written = unpack_keys(np.unique(np.concatenate(dirty))).astype(np.int64)
+        grid = self.tsdf.grid  # the active submap's, where integration writes
+        written = unpack_keys(np.unique(np.concatenate(dirty)))
+        _, exists = self._buf_indices(grid, written)  # free-space blocks that were never allocated drop out
+        written = written[exists].astype(np.int64)
         # a block's crossings read its positive neighbours: the blocks just before a written one changed too
         around = np.unique(pack_keys((written[:, None, :] - _FACE_NEIGHBOURS[None]).reshape(-1, 3)))
-        _, found = self._buf_indices(unpack_keys(around))
+        _, found = self._buf_indices(grid, unpack_keys(around))
         changed = np.union1d(pack_keys(written), around[found])
         self._seq += 1
-        return self._extract(changed, self._seq, t0, full=False)
+        T = np.asarray(getattr(self.tsdf, "T_world_active", np.eye(4)), dtype=np.float64)
+        return self._extract(changed, [(grid, T, changed)], self._seq, t0, full=False)
 
     def full_snapshot(self) -> MapDelta:
-        """The surface of every block of the map (for a viewer that just connected)."""
+        """The surface of every block of the map, every submap in memory included (for a viewer
+        that just connected)."""
+        return self._snapshot(self._seq)
+
+    def _snapshot(self, seq: int) -> MapDelta:
         t0 = time.perf_counter()
-        h = self.tsdf.grid.hashmap()
-        if h.size() == 0:
-            keys = np.zeros(0, dtype=np.int64)
-        else:
+        parts = []
+        for grid, T in self._grids():
+            h = grid.hashmap()
+            if h.size() == 0:
+                continue
             idx = h.active_buf_indices().to(o3c.int64)
-            keys = np.sort(pack_keys(h.key_tensor()[idx].cpu().numpy()))
-        return self._extract(keys, self._seq, t0, full=True)
+            parts.append((grid, T, np.sort(pack_keys(h.key_tensor()[idx].cpu().numpy()))))
+        keys = np.unique(np.concatenate([p[2] for p in parts])) if parts else np.zeros(0, np.int64)
+        return self._extract(keys, parts, seq, t0, full=True)
+
+    def _grids(self) -> list[tuple[o3d.t.geometry.VoxelBlockGrid, npt.NDArray[np.float64]]]:
+        """(grid, T_world_grid) of each part of the map in memory: its submaps, or the map itself."""
+        submaps = getattr(self.tsdf, "submaps", None)
+        if submaps is None:
+            return [(self.tsdf.grid, np.eye(4))]
+        return [(sm.tsdf.grid, np.asarray(sm.T_world_odom, dtype=np.float64)) for sm in submaps if sm.tsdf is not None]
 
     # -- extraction ------------------------------------------------------------------------
-    def _lattice(self, name: str, buf: npt.NDArray[np.int64]) -> np.ndarray:
+    def _lattice(self, grid: o3d.t.geometry.VoxelBlockGrid, name: str, buf: npt.NDArray[np.int64]) -> np.ndarray:
         """Every ``point_stride``-th voxel of attribute ``name`` in the blocks at buffer rows ``buf``:
         (len(buf), n, n, n) or (len(buf), n, n, n, 3), indexed [z, y, x] inside a block. On the CPU
         it reads a NumPy view of the grid's buffer; on a GPU it gathers the blocks there first."""
         r, st = self.tsdf.block_resolution, self.point_stride
-        a = self.tsdf.grid.attribute(name)
+        a = grid.attribute(name)
         ch = (3,) if name == "color" else ()
         if self.tsdf.device.get_type() == o3c.Device.DeviceType.CPU:
             return a.numpy().reshape((-1, r, r, r) + ch)[:, ::st, ::st, ::st][buf]
@@ -171,27 +206,42 @@ class MapChangeTracker:
         picked = a[o3c.Tensor(np.ascontiguousarray(buf, np.int64), device=self.tsdf.device)].cpu().numpy()
         return picked.reshape((-1, r, r, r) + ch)[:, ::st, ::st, ::st]
 
-    def _buf_indices(self, keys: npt.NDArray[np.int32]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+    def _buf_indices(
+        self, grid: o3d.t.geometry.VoxelBlockGrid, keys: npt.NDArray[np.int32]
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
         if len(keys) == 0:
             return np.zeros(0, np.int64), np.zeros(0, bool)
-        buf, found = self.tsdf.grid.hashmap().find(o3c.Tensor(np.ascontiguousarray(keys, np.int32), device=self.tsdf.device))
+        buf, found = grid.hashmap().find(o3c.Tensor(np.ascontiguousarray(keys, np.int32), device=self.tsdf.device))
         return buf.cpu().numpy().astype(np.int64).reshape(-1), found.cpu().numpy().astype(bool).reshape(-1)
 
-    def _extract(self, changed: npt.NDArray[np.int64], seq: int, t0: float, full: bool) -> MapDelta:
-        """Surface points of the blocks ``changed`` (packed keys, sorted, unique)."""
-        tsdf = self.tsdf
-        map_blocks = int(tsdf.grid.hashmap().size())
+    def _extract(
+        self, changed: npt.NDArray[np.int64], parts: list, seq: int, t0: float, full: bool,
+    ) -> MapDelta:
+        """Surface points of the blocks ``changed`` (packed keys, sorted, unique), gathered from
+        ``parts``: (grid, T_world_grid, its packed keys among ``changed``) each."""
+        map_blocks = int(sum(g.hashmap().size() for g, _ in self._grids()))
         keys = unpack_keys(changed)
-        P, C, N, bi = self._surface(keys) if len(keys) and map_blocks else (
-            np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8), np.zeros((0, 3), np.float32), np.zeros(0, np.int64))
+        Ps, Cs, Ns, bis = [np.zeros((0, 3), np.float32)], [np.zeros((0, 3), np.uint8)], [np.zeros((0, 3), np.float32)], [np.zeros(0, np.int64)]
+        for grid, T, sub in parts:
+            if len(sub) == 0:
+                continue
+            P, C, N, bi = self._surface(grid, unpack_keys(sub))
+            if not np.allclose(T, np.eye(4)):
+                R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
+                P, N = P @ R.T + t, N @ R.T
+            Ps.append(P)
+            Cs.append(C)
+            Ns.append(N)
+            bis.append(np.searchsorted(changed, sub[bi]))
+        P, C, N, bi = np.concatenate(Ps), np.concatenate(Cs), np.concatenate(Ns), np.concatenate(bis)
         order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], bi))  # by block, then position
         bi = bi[order].astype(np.int32)
         return MapDelta(
             seq=seq,
             block_keys=keys,
-            points=np.ascontiguousarray(P[order]),
+            points=np.ascontiguousarray(P[order], dtype=np.float32),
             colours=np.ascontiguousarray(C[order]),
-            normals=np.ascontiguousarray(N[order]),
+            normals=np.ascontiguousarray(N[order], dtype=np.float32),
             block_index=bi,
             counts=np.bincount(bi, minlength=len(keys)).astype(np.int32),
             seconds=time.perf_counter() - t0,
@@ -200,7 +250,9 @@ class MapChangeTracker:
             map_blocks=map_blocks,
         )
 
-    def _surface(self, keys: npt.NDArray[np.int32]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _surface(
+        self, grid: o3d.t.geometry.VoxelBlockGrid, keys: npt.NDArray[np.int32]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Zero crossings of the TSDF sampled every ``point_stride`` voxels in the blocks ``keys``.
 
         Per block, an (n+1)^3 lattice of samples (n = R / stride): its own n^3 and one face of
@@ -212,18 +264,18 @@ class MapChangeTracker:
         """
         r, st = self.tsdf.block_resolution, self.point_stride
         n = r // st
-        buf, ok = self._buf_indices(keys)
+        buf, ok = self._buf_indices(grid, keys)
         K = len(keys)
         F = np.zeros((K, n + 1, n + 1, n + 1), np.float32)
         V = np.zeros((K, n + 1, n + 1, n + 1), bool)  # observed often enough
         Cs = np.zeros((K, n, n, n, 3), np.uint16)
         b = buf[ok]
-        F[ok, :n, :n, :n] = self._lattice("tsdf", b)
-        V[ok, :n, :n, :n] = self._lattice("weight", b) > self.weight_threshold
-        Cs[ok] = self._lattice("color", b)
+        F[ok, :n, :n, :n] = self._lattice(grid, "tsdf", b)
+        V[ok, :n, :n, :n] = self._lattice(grid, "weight", b) > self.weight_threshold
+        Cs[ok] = self._lattice(grid, "color", b)
         # one face from each positive neighbour: lattice index [z, y, x]
         for axis, e in ((2, (1, 0, 0)), (1, (0, 1, 0)), (0, (0, 0, 1))):
-            nb, found = self._buf_indices((keys.astype(np.int64) + np.array(e)).astype(np.int32))
+            nb, found = self._buf_indices(grid, (keys.astype(np.int64) + np.array(e)).astype(np.int32))
             rows = np.nonzero(ok & found)[0]
             src = nb[rows]
             face_dst: list = [slice(0, n)] * 3
@@ -231,8 +283,8 @@ class MapChangeTracker:
             face_src: list = [slice(0, n)] * 3
             face_src[axis] = 0
             fd = (rows, *face_dst)
-            F[fd] = self._lattice("tsdf", src)[(slice(None), *face_src)]
-            V[fd] = self._lattice("weight", src)[(slice(None), *face_src)] > self.weight_threshold
+            F[fd] = self._lattice(grid, "tsdf", src)[(slice(None), *face_src)]
+            V[fd] = self._lattice(grid, "weight", src)[(slice(None), *face_src)] > self.weight_threshold
         V[:, :, :, :] &= np.abs(F) < 1.0  # +-1: truncated (free space or unobserved beyond the band)
         f0 = F[:, :n, :n, :n]
         v0 = V[:, :n, :n, :n]

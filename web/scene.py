@@ -20,9 +20,9 @@ Scene tree of session ``<id>``::
 Map chunks: a scene node per voxel block would be thousands of draw calls in the browser; a
 node holds the points of up to chunk_blocks^3 blocks (4^3 blocks of 16 voxels of 1 cm: 64 cm
 cubes). A delta re-sends the chunks its blocks fall in, rebuilt from the points of every block
-kept here, so a chunk is always whole. Points travel as float16 offsets from the chunk's corner
-(sub-millimetre steps inside a 64 cm chunk; float16 world coordinates would be centimetres off
-at 40 m).
+kept here, so a chunk is always whole. Points travel as float16 offsets from the chunk's lowest
+corner (sub-millimetre steps inside a 64 cm chunk; float16 world coordinates would be centimetres
+off at 40 m).
 """
 
 from __future__ import annotations
@@ -212,7 +212,7 @@ class SessionScene:
                 continue
             P = np.concatenate([self._blocks[k][0] for k in keys])
             C = np.concatenate([self._blocks[k][1] for k in keys])
-            origin = np.array(chunk, dtype=np.float64) * self.chunk_blocks * self._block_size_m
+            origin = np.floor(P.min(axis=0).astype(np.float64) * 100.0) / 100.0  # near its points, after any loop closure too
             local = (P - origin).astype(np.float16)
             self.handles[name] = self.scene.add_point_cloud(
                 name, local, C, point_size=self.point_size, point_shape="square", precision="float16",

@@ -107,3 +107,25 @@ def test_surface_lies_on_open3d_surface(desk):
     # and it covers it: every Open3D point is within one lattice step of one of ours
     cover, _ = cKDTree(snap.points).query(theirs)
     assert np.percentile(cover, 99) < 2.0 * desk.tracker.point_stride * voxel
+
+
+def test_moved_submaps_give_a_full_redraw_in_the_world(desk):
+    """A loop closure moves submaps (SubmapMap.place): the next delta is every block, placed anew."""
+    m = desk.tracker.tsdf
+    if not hasattr(m, "place"):
+        pytest.skip("loop closure is off in these settings: the map has no submaps")
+    desk.tracker.delta()  # whatever earlier tests integrated
+    before = desk.tracker.full_snapshot()
+    shift = np.eye(4)
+    shift[:3, 3] = [1.0, 0.0, 0.0]
+    old = m.submaps[0].T_world_odom.copy()
+    try:
+        m.place({0: shift @ old})
+        d = desk.tracker.delta()
+        assert d is not None and d.full and d.seq > before.seq
+        assert np.array_equal(d.block_keys, before.block_keys) and np.array_equal(d.counts, before.counts)
+        assert np.allclose(d.points, before.points + np.float32([1.0, 0.0, 0.0]), atol=1e-5)
+        assert desk.tracker.delta() is None  # nothing moved or was written since
+    finally:
+        m.place({0: old})
+        desk.tracker.delta()
