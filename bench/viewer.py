@@ -81,11 +81,12 @@ def _position_covariance(prior) -> np.ndarray | None:
     return np.asarray(f.P[IP, IP], dtype=np.float64)
 
 
-def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 8097, duration_s: float = 20) -> dict:
+def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 8097, duration_s: float = 20,
+        loop_closure: bool = True) -> dict:
     _ensure_data(data, duration_s)
     load_before = os.getloadavg()
     source = open_dataset(data)
-    settings = load_settings(None, {})
+    settings = load_settings(None, {"loop_closure": {"enabled": loop_closure}})
     r = build_run(source, settings, "auto")
     tracker = MapChangeTracker(r.pipeline.map)
     viewer = LiveViewer("127.0.0.1", port, map_interval_s=0.0, frame_interval_s=0.0)
@@ -151,7 +152,8 @@ def run(data: Path, every: int, screenshot: Path | None, write_out, port: int = 
     res = {"rows": rows, "frames": frame_rows, "fps_with_viewer": result.fps, "frames_mapped": result.frames,
            "fusion": r.fusion, "voxel_size_m": settings.mapping.voxel_size_m, "point_stride": tracker.point_stride,
            "chunk_blocks": viewer.chunk_blocks, "every": every, "errors": list(viewer.errors) + live.pop("errors"),
-           "live": live, "loadavg_before": load_before, "loadavg_after": os.getloadavg()}
+           "live": live, "loadavg_before": load_before, "loadavg_after": os.getloadavg(),
+           "loop_closure": loop_closure, "submaps": len(getattr(r.pipeline.map, "submaps", [None]))}
     write_out(res)
     if screenshot is not None:
         naive.remove()  # the view as a user sees it: one session
@@ -265,7 +267,8 @@ def write(res: dict, out: Path, data: Path, argv: list[str], duration_s: float =
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs (load average "
         f"{res['loadavg_before'][0]:.1f} at the start, {res['loadavg_after'][0]:.1f} at the end: milliseconds are inflated "
         f"by as much), Python {platform.python_version()}.",
-        f"Mapping: fusion {res['fusion']}, voxel {res['voxel_size_m'] * 100:.1f} cm, {res['frames_mapped']} frames; "
+        f"Mapping: fusion {res['fusion']}, voxel {res['voxel_size_m'] * 100:.1f} cm, loop closure "
+        f"{'on' if res['loop_closure'] else 'off'} ({res['submaps']} submap{'s' if res['submaps'] != 1 else ''}), {res['frames_mapped']} frames; "
         f"a map update every {res['every']} frames (1 s of sensor time); points thinned to one per "
         f"{res['point_stride']}^3 voxels; a scene node per {res['chunk_blocks']}^3 blocks.",
         "",
@@ -313,11 +316,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of the simulated corridor run (default data)")
     ap.add_argument("--every", type=int, default=15, help="frames between map updates (15: 1 s at 15 Hz)")
     ap.add_argument("--port", type=int, default=8097, help="viewer port for the run")
+    ap.add_argument("--no-loop-closure", action="store_true", help="map without submaps (loop_closure.enabled false)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "viewer.md")
     ap.add_argument("--screenshot", type=Path, default=None, help="PNG of the view at the end (needs chromium)")
     a = ap.parse_args()
     data = (a.data or default_data(a.duration)).resolve()
-    run(data, a.every, a.screenshot, lambda res: write(res, a.out, data, sys.argv[1:], a.duration), a.port, a.duration)
+    run(data, a.every, a.screenshot, lambda res: write(res, a.out, data, sys.argv[1:], a.duration), a.port, a.duration,
+        not a.no_loop_closure)
 
 
 if __name__ == "__main__":
