@@ -93,7 +93,7 @@ def test_a_live_view_tracking_the_facade_sees_every_submap_integrate():
     from slam.map_delta import MapChangeTracker
 
     sm = SubmapMap(_make)
-    tracker = MapChangeTracker(sm)  # type: ignore[arg-type]  (the facade has TsdfMap's members)
+    tracker = MapChangeTracker(sm, weight_threshold=0.5)  # type: ignore[arg-type]  (the facade has TsdfMap's members)
     d, c = _wall()
     sm.integrate(d, c, K, np.eye(4), 5000.0)
     first = tracker.delta()
