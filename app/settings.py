@@ -134,7 +134,7 @@ def _one_line(e: ValidationError) -> str:
         got = repr(err.get("input"))
         parts.append(f"{loc}: {err['msg']} (got {got[:40] + '...' if len(got) > 40 else got})")
     more = f"; and {e.error_count() - 3} more" if e.error_count() > 3 else ""
-    return "; ".join(parts) + more
+    return " ".join(("; ".join(parts) + more).split())  # a key with a newline in it stays on the line
 
 
 def _diff(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

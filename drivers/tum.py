@@ -117,10 +117,10 @@ def _stamped_rows(path: Path, ncols: int) -> tuple[list[int], np.ndarray]:
 
 def _intrinsics_from_yaml(path: Path) -> tuple[CameraIntrinsics, float | None]:
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(_text(path)) or {}
     except yaml.YAMLError as e:
-        raise DriverError(f"{path} is not valid YAML: {e}") from e
-    cam = data.get("camera", data.get("intrinsics"))
+        raise DriverError(f"{path} is not valid YAML: {' '.join(str(e).split())[:200]}") from None
+    cam = data.get("camera", data.get("intrinsics")) if isinstance(data, dict) else None
     if not isinstance(cam, dict):
         raise DriverError(f"{path} has no 'camera' section with width, height, fx, fy, cx, cy")
     cam = cam.get("intrinsics", cam) if isinstance(cam.get("intrinsics"), dict) else cam
@@ -131,8 +131,16 @@ def _intrinsics_from_yaml(path: Path) -> tuple[CameraIntrinsics, float | None]:
         )
     except KeyError as e:
         raise DriverError(f"{path}: camera section lacks {e}; it needs width, height, fx, fy, cx, cy") from e
+    except (TypeError, ValueError, OverflowError) as e:  # InputError is a ValueError
+        raise DriverError(f"{path}: camera section: {str(e)[:200]}") from None
     scale = cam.get("depth_scale", data.get("depth_scale"))
-    return K, (float(scale) if scale is not None else None)
+    try:
+        scale = float(scale) if scale is not None else None
+    except (TypeError, ValueError, OverflowError):
+        scale = float("nan")
+    if scale is not None and not 0 < scale < 1e9:
+        raise DriverError(f"{path}: depth_scale must be a positive number (5000 for TUM, 1000 for millimetres)")
+    return K, scale
 
 
 def tum_camera_for(root: Path) -> CameraIntrinsics | None:
@@ -140,7 +148,7 @@ def tum_camera_for(root: Path) -> CameraIntrinsics | None:
     text = root.name
     rgb = root / "rgb.txt"
     if rgb.is_file():
-        with rgb.open() as f:
+        with rgb.open(encoding="utf-8", errors="replace") as f:
             text += " " + "".join(f.readline() for _ in range(3))
     m = re.search(r"(freiburg[123]|fr[123])", text)
     if not m:

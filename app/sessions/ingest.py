@@ -75,7 +75,7 @@ def parse_binary(msg: bytes, max_bytes: int) -> RawFrame:
         for k in ("width", "height", "size"):
             v = d.get(k)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= 1 << 28:
-                raise IngestError(f"{key}.{k} must be a positive integer, got {v!r}")
+                raise IngestError(f"{key}.{k} must be a positive integer, got {_shown(v)}")
         parts.append(d["size"])
     body = msg[8 + n :]
     if len(body) != parts[0] + parts[1]:
@@ -83,10 +83,16 @@ def parse_binary(msg: bytes, max_bytes: int) -> RawFrame:
     return RawFrame(stamp, h, body[: parts[0]], body[parts[0] :])
 
 
+def _shown(v: Any) -> str:
+    """A client's value in an error message, cut short."""
+    text = repr(v) if not isinstance(v, int) or abs(v) < 10**60 else f"an integer of {len(str(abs(v)))} digits"
+    return text if len(text) <= 80 else text[:80] + "..."
+
+
 def _int(d: dict, key: str) -> int:
     v = d.get(key)
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise IngestError(f"{key} must be a non-negative integer (nanoseconds), got {v!r}")
+        raise IngestError(f"{key} must be a non-negative integer (nanoseconds), got {_shown(v)}")
     return v
 
 
@@ -96,7 +102,7 @@ def _vec(d: dict, key: str, n: int) -> np.ndarray:
     except (TypeError, ValueError, OverflowError):
         raise IngestError(f"{key} must be a list of {n} numbers") from None
     if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise IngestError(f"{key} must be a list of {n} finite numbers, got {d.get(key)!r}")
+        raise IngestError(f"{key} must be a list of {n} finite numbers, got {_shown(d.get(key))}")
     return a
 
 
@@ -174,11 +180,11 @@ def camera_from_json(d: dict) -> CameraAnnouncement:
                              float(d["cy"]), tuple(float(x) for x in d.get("distortion", ()) or ()))
     except KeyError as e:
         raise IngestError(f"camera message lacks {e}; it needs width, height, fx, fy, cx, cy (and depth_scale)") from None
-    except (TypeError, ValueError, InputError) as e:
-        raise IngestError(f"camera message: {e}") from None
+    except (TypeError, ValueError, OverflowError, InputError) as e:
+        raise IngestError(f"camera message: {str(e)[:200]}") from None
     scale = d.get("depth_scale", 1000.0)
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
-        raise IngestError(f"depth_scale must be a positive number (5000 for TUM, 1000 for millimetres), got {scale!r}")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 < scale < 1e9:
+        raise IngestError(f"depth_scale must be a positive number (5000 for TUM, 1000 for millimetres), got {_shown(scale)}")
     rig = HANDHELD
     r = d.get("rig")
     if isinstance(r, dict):
