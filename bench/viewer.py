@@ -269,8 +269,8 @@ def write(res: dict, out: Path, data: Path, argv: list[str], duration_s: float =
         f"by as much), Python {platform.python_version()}.",
         f"Mapping: fusion {res['fusion']}, voxel {res['voxel_size_m'] * 100:.1f} cm, loop closure "
         f"{'on' if res['loop_closure'] else 'off'} ({res['submaps']} submap{'s' if res['submaps'] != 1 else ''}), {res['frames_mapped']} frames; "
-        f"a map update every {res['every']} frames (1 s of sensor time); points thinned to one per "
-        f"{res['point_stride']}^3 voxels; a scene node per {res['chunk_blocks']}^3 blocks.",
+        f"a map update every {res['every']} frames (1 s of sensor time); the surface sampled every "
+        f"{res['point_stride']} voxels; a scene node per {res['chunk_blocks']}^3 blocks.",
         "",
         "Per map update, median / mean / max over the run (anchor measured in the same run, on the same map):",
         "",
