@@ -39,6 +39,11 @@ def simulate(
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     workers: Annotated[int, typer.Option(help="render threads")] = 2,
     overwrite: Annotated[bool, typer.Option(help="write into a non-empty folder")] = False,
+    trajectory: Annotated[
+        Path | None,
+        typer.Option(help="hand-held mode: a camera that follows this TUM trajectory (e.g. a real ground truth) "
+                     "from the world's start, no wheels or IMU; use with --camera kinect1"),
+    ] = None,
 ) -> None:
     """Simulate the rig in a world and write the dataset to OUT."""
     from rich.console import Console
@@ -48,6 +53,23 @@ def simulate(
     from drivers.sim.dataset import write_dataset
 
     console = Console(stderr=True)
+    if trajectory is not None:
+        from drivers.sim.handheld import write_handheld
+        from slam.types import SlamError
+
+        columns = (TextColumn(f"rendering {world.value} (hand-held)"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+        try:
+            with Progress(*columns, console=console) as bar:
+                task = bar.add_task("frames", total=None)
+                hs = write_handheld(world.value, trajectory, out, camera.value, seed, fps, scale, duration,
+                                    NoiseConfig.from_level(noise.value),
+                                    progress=lambda done, total: bar.update(task, completed=done, total=total), overwrite=overwrite)
+        except (SimError, SlamError) as e:
+            console.print(f"[red]simulate failed:[/red] {e}")
+            raise typer.Exit(1) from e
+        console.print(f"wrote {hs.path}: {hs.n_frames} frames, {hs.duration_s:.1f} s, camera path {hs.path_length_m:.2f} m, "
+                      f"rotation {hs.rotation_deg:.0f} deg")
+        return
     try:
         cfg = SimConfig(
             world=world.value, camera=camera.value, fps=fps, scale=scale, seed=seed,
