@@ -24,7 +24,7 @@ from slam.types import SlamError
 # TSDF's zero (mapping.raycast_nearest_voxel; 0.0208 against 0.0203 m on tum_fr1_rpy_head); the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
 # descriptors; tracking stays at half resolution, integration at full.
 FAST_PRESET: dict[str, Any] = {
-    "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4, "refine_raycast": False},
+    "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4, "refine_raycast": False, "free_space_blocks": False},
     "tracking": {"feature_matcher": "flow", "feature_count": 500},
 }
 

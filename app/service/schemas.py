@@ -132,6 +132,12 @@ class DriveAccepted(BaseModel):
     angular_rad_s: float
 
 
+class DriveInForce(BaseModel):
+    linear_m_s: float
+    angular_rad_s: float
+    age_s: float | None = Field(description="seconds since the last command (null: none yet); zero speeds after 0.5 s")
+
+
 class PoseIn(BaseModel):
     """An external pose (the seed's forced pose, from any client's localisation)."""
 

@@ -90,7 +90,9 @@ class SessionManager:
             source.startswith(("tcp://", "serial://")) and "camera=" not in source) else None
         if open_source is None:
             try:
-                src = open_session_source(source, self.data_dir, drive=drive, ingest_channel=ingest)
+                svc = self.settings.service
+                src = open_session_source(source, self.data_dir, drive=drive, ingest_channel=ingest,
+                                          drive_limits=(svc.max_drive_speed_m_s, svc.max_drive_turn_rad_s))
             except OSError as e:
                 raise SessionError(f"cannot open {source[:80]!r}: {e.strerror or e}") from None
             open_source = lambda: src  # noqa: E731 - opened now so that a bad source is refused at once

@@ -26,7 +26,7 @@ from app.runs import Run, build_run
 from app.sessions import fusion_control
 from app.sessions.events import EventBus
 from app.sessions.feed import END, LiveFeed
-from app.sessions.model import SessionConflict, SessionError, SessionInfo, SessionKind, SessionState, now_iso
+from app.sessions.model import SessionConflict, SessionError, SessionInfo, SessionKind, SessionNotFound, SessionState, now_iso
 from app.sessions.sources import SessionSource
 from app.sessions.store import SessionStore
 from app.settings import FusemapSettings, SettingsError, load_settings
@@ -37,6 +37,7 @@ from slam.types import ImuSample, InputError, PoseStamped, RgbdFrame, SlamError,
 
 log = logging.getLogger("fusemap.session")
 
+DRIVE_HOLD_S = 0.5  # a drive command holds this long (the dead-man rule)
 STALL_S = 1.0  # a live source without a frame this long is reported stalled
 PUBLISH_PERIOD_S = 0.2  # state and pose events at 5 Hz
 INFO_SAVE_PERIOD_S = 1.0
@@ -113,6 +114,7 @@ class Session:
         self.ingest: Any = None  # set by the manager for ingest sessions before start
         self._recorder: Any = None
         self._recorder_pending = False
+        self._drive: tuple[float, float, float | None] = (0.0, 0.0, None)
         self.ray_address: str | None = None  # recordings run as Ray tasks on this cluster (FUSEMAP_RAY_ADDRESS)
         self.finished = threading.Event()
 
@@ -162,12 +164,27 @@ class Session:
         return np.array(stamps, dtype=np.int64), np.array(poses)
 
     def drive(self, linear_m_s: float, angular_rad_s: float) -> tuple[float, float]:
+        """A velocity command: to the simulated rig when the session drives one, and to every robot-side
+        bridge listening (``drive`` events, ``GET .../drive``). It holds for ``DRIVE_HOLD_S``."""
         src = self.source
-        if src is None or src.drive is None:
-            raise SessionConflict(f"session {self.info.id} cannot be driven: start it with a sim:// source and drive on")
         if self.info.state != SessionState.running:
             raise SessionConflict(f"session {self.info.id} is {self.info.state.value}; only a running session can be driven")
-        return src.drive(linear_m_s, angular_rad_s)
+        if src is None or not src.live:
+            raise SessionConflict(f"session {self.info.id} maps a recording; only a live session's robot can be driven")
+        v, w = src.drive(linear_m_s, angular_rad_s) if src.drive is not None else (linear_m_s, angular_rad_s)
+        with self._lock:
+            self._drive = (float(v), float(w), time.monotonic())
+        self.bus.publish("drive", {"linear_m_s": float(v), "angular_rad_s": float(w)})
+        return float(v), float(w)
+
+    def drive_command(self) -> tuple[float, float, float | None]:
+        """(linear, angular, age in seconds) of the command in force; zero once it is older than the hold."""
+        with self._lock:
+            v, w, t = self._drive
+        if t is None:
+            return 0.0, 0.0, None
+        age = time.monotonic() - t
+        return (v, w, age) if age <= DRIVE_HOLD_S else (0.0, 0.0, age)
 
     def add_pose(self, pose: PoseStamped) -> None:
         """An external pose (the seed's forced pose): fused at run time, delivered between frames."""
@@ -539,6 +556,8 @@ class Session:
             if cached is not None and cached[0] == self._integrated_frames and cached[1].is_file():
                 return cached[1]
             mesh = self.run.pipeline.map.mesh(self.run.settings.mapping.mesh_weight_threshold)
+            if "positions" not in mesh.vertex or len(mesh.vertex.positions) == 0:
+                raise SessionNotFound(f"session {self.info.id}'s map has no surface seen often enough to mesh yet; ask again")
             path = self.store.folder / "mesh_live.ply"
             tmp = self.store.folder / "mesh_live.tmp.ply"
             o3d.t.io.write_triangle_mesh(str(tmp), mesh)

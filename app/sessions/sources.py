@@ -101,7 +101,7 @@ def _number(q: dict[str, str], key: str, default: float, lo: float, hi: float, i
     return v
 
 
-def open_sim(url: str, drive: bool = False) -> SessionSource:
+def open_sim(url: str, drive: bool = False, limits: tuple[float, float] = (0.6, 1.2)) -> SessionSource:
     u = urlparse(url)
     world = u.netloc or u.path.strip("/")
     if world not in SIM_WORLDS:
@@ -118,7 +118,7 @@ def open_sim(url: str, drive: bool = False) -> SessionSource:
     # full-resolution frames at (half), as the fusion experiment does
     overrides = {"tracking": {"scale": min(1.0, 0.5 / scale)}}
     if drive:
-        return _open_driven(world, seed, scale, fps, overrides, url)
+        return _open_driven(world, seed, scale, fps, overrides, url, limits)
     from drivers.sim import SimConfig, SimRun
     from drivers.sim.rig import SimulatedRig
 
@@ -136,13 +136,14 @@ def open_sim(url: str, drive: bool = False) -> SessionSource:
     )
 
 
-def _open_driven(world: str, seed: int, scale: float, fps: float, overrides: dict, url: str) -> SessionSource:
+def _open_driven(world: str, seed: int, scale: float, fps: float, overrides: dict, url: str,
+                 limits: tuple[float, float]) -> SessionSource:
     try:
         from drivers.sim.teleop import DrivenRig
     except ImportError as e:
         raise SessionError(f"driving the simulated robot is not available in this build ({e})") from e
     try:
-        rig_source = DrivenRig(world=world, seed=seed, scale=scale, fps=fps)
+        rig_source = DrivenRig(world=world, seed=seed, scale=scale, fps=fps, max_linear_m_s=limits[0], max_angular_rad_s=limits[1])
     except (ValueError, DriverError) as e:
         raise SessionError(f"cannot simulate {url!r}: {e}") from e
     return SessionSource(
@@ -231,13 +232,13 @@ def open_ingest(channel: Any) -> SessionSource:
 
 
 def open_session_source(spec: str, data_dir: Path, drive: bool = False, ingest_channel: Any = None,
-                        camera: dict | None = None) -> SessionSource:
+                        drive_limits: tuple[float, float] = (0.6, 1.2)) -> SessionSource:
     """The source for a session's ``source`` string; ``SessionError`` says what is accepted."""
     spec = spec.strip()
     if not spec:
         raise SessionError("source is empty; give sim://lab, ingest, tcp://HOST:PORT, serial:///dev/ttyUSB0 or a path on the server")
     if spec.startswith("sim://"):
-        return open_sim(spec, drive)
+        return open_sim(spec, drive, drive_limits)
     if drive:
         raise SessionError("only simulated sessions (sim://...) can be driven from the service")
     if spec == "ingest":

@@ -103,16 +103,18 @@ def test_a_live_simulated_session_is_started_polled_tuned_and_stopped(api):
     r = api.patch(f"/api/v1/sessions/{sid}/fusion", json={"mode": "thesis", "params": {"force_every": 5}})
     assert r.status_code == 200 and r.json()["mode"] == "thesis" and r.json()["params"]["force_every"] == 5
     assert api.get(f"/api/v1/sessions/{sid}").json()["fusion"] == "thesis"
-    # a mesh of the map as it is now
+    # a mesh of the map as it is now (404 while no surface has been seen often enough)
+    wait_state(api, sid, ("running",), frames=s["frames"] + 10)
     r = api.get(f"/api/v1/sessions/{sid}/mesh")
-    assert r.status_code == 200 and len(r.content) > 1000
+    assert r.status_code in (200, 404), r.text
+    assert r.status_code == 404 or len(r.content) > 1000
     s = api.post(f"/api/v1/sessions/{sid}/stop").json()
     assert s["state"] == "stopped"
     t = api.get(f"/api/v1/sessions/{sid}/trajectory", params={"format": "tum"}).text
     assert len([x for x in t.splitlines() if not x.startswith("#")]) == s["frames"]
     wheel = api.get(f"/api/v1/sessions/{sid}/trajectory", params={"format": "tum", "source": "wheel"})
     assert wheel.status_code == 200
-    assert api.post(f"/api/v1/sessions/{sid}/drive", json={"linear_m_s": 0.2}).status_code == 409
+    assert api.post(f"/api/v1/sessions/{sid}/drive", json={"linear_m_s": 0.2}).status_code == 409  # it has ended
 
 
 def test_events_stream_state_and_pose(api, server):
@@ -155,3 +157,31 @@ def test_sources_the_service_cannot_open_get_one_clear_line(api):
         assert says in r.json()["detail"] and "Traceback" not in r.text
     r = api.post("/api/v1/sessions", json={"source": "sim://lab", "fusion": "magic"})
     assert r.status_code == 422 and "fusion" in r.text
+
+
+def test_drive_commands_reach_a_robot_side_bridge(api, server):
+    """A live session without a simulated rig relays commands to the robot's bridge (WS and GET)."""
+    import asyncio
+    import time
+
+    import websockets
+
+    sid = api.post("/api/v1/sessions", json={"source": "ingest"}).json()["id"]
+    wait_state(api, sid, ("running",))
+    got: list[dict] = []
+
+    async def bridge() -> None:
+        url = server.url.replace("http", "ws", 1) + f"/api/v1/sessions/{sid}/drive?token={TOKEN}"
+        async with websockets.connect(url) as ws:
+            await asyncio.sleep(0.5)
+            await asyncio.to_thread(api.post, f"/api/v1/sessions/{sid}/drive", json={"linear_m_s": 5.0, "angular_rad_s": 0.3})
+            got.append(json.loads(await asyncio.wait_for(ws.recv(), 10)))
+
+    asyncio.run(bridge())
+    assert got[0]["accepted"] and got[0]["linear_m_s"] == 0.6 and got[0]["angular_rad_s"] == 0.3  # clamped to the limit
+    api.post(f"/api/v1/sessions/{sid}/drive", json={"linear_m_s": 0.2})
+    now = api.get(f"/api/v1/sessions/{sid}/drive").json()
+    assert now["linear_m_s"] == 0.2 and now["age_s"] < 0.5
+    time.sleep(0.7)
+    assert api.get(f"/api/v1/sessions/{sid}/drive").json()["linear_m_s"] == 0.0  # the dead-man rule
+    api.delete(f"/api/v1/sessions/{sid}")
