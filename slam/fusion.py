@@ -44,6 +44,8 @@ update in Joseph form so that P stays symmetric positive definite).
 
 from __future__ import annotations
 
+import functools
+
 import math
 from dataclasses import dataclass, field, replace
 
@@ -75,6 +77,13 @@ EMPTY = -1  # keyframe id of a clone slot that holds no clone yet
 def clone_slice(j: int) -> slice:
     """Error-state entries (dpc, dthc) of clone slot j."""
     return slice(NB + 6 * j, NB + 6 * j + 6)
+
+
+@functools.lru_cache(maxsize=64)
+def _chi2_quantile(probability: float, dof: int) -> float:
+    """``chi2.ppf`` of a gate: a handful of constant (probability, dof) pairs, computed once each
+    (scipy's ppf costs about 0.1 ms, and a gate asks for it at every update)."""
+    return float(chi2.ppf(probability, dof))
 
 
 def _rigid_jacobian(R_wc: npt.NDArray[np.float64], lever: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -349,7 +358,7 @@ class FusionFilter:
             m2 = float(y @ np.linalg.solve(S, y))
         except np.linalg.LinAlgError:
             return UpdateReport(False, math.inf, len(y), "singular innovation covariance"), None
-        if gate_p is not None and m2 > chi2.ppf(gate_p, len(y)):
+        if gate_p is not None and m2 > _chi2_quantile(gate_p, len(y)):
             return UpdateReport(False, m2, len(y), "rejected by chi-square gate"), None
         dx, P = kf_update(np.zeros(self.n), self.x.P, y, Rm, H)
         self.x.P = 0.5 * (P + P.T)
@@ -617,7 +626,7 @@ class FusionFilter:
             # agree; such a tracking result is suspect as a whole and is not used
             S = Hp @ x.P @ Hp.T + Rm
             d2 = y**2 / np.diag(S)
-            if np.any(d2 > chi2.ppf(c.gate_probability, 1)):
+            if np.any(d2 > _chi2_quantile(c.gate_probability, 1)):
                 return UpdateReport(False, float(d2.max()), len(y), "a direction rejected by the per-direction gate")
         T_ref_before = make_T(x.Rcs[x.ref], x.pcs[x.ref])
         rep = self._update(y, Hp, Rm, c.gate_probability if gate else None)[0]
