@@ -200,8 +200,12 @@ def test_start_and_stop_a_session_with_live_status(page, service):
     wait_for(lambda: page.get_by_test_id("pose-position").inner_text() != "–", 30, "no pose was shown")
     assert re.search(r"\d+(\.\d+)? mm", page.get_by_test_id("pose-sigma").inner_text()), "no position sigma shown"
     # the embedded live view points at the viewer port on the page's host and draws
-    assert page.get_by_test_id("viewer").get_attribute("src") == f"http://127.0.0.1:{service['viewer_port']}/"
-    page.frame_locator("[data-testid=viewer]").locator("canvas").first.wait_for(timeout=60000)
+    assert page.get_by_test_id("viewer").get_attribute("href") == f"http://127.0.0.1:{service['viewer_port']}/"
+    # software WebGL (headless chromium) opens the view in a tab by default; ticking "show here" embeds it
+    if not page.get_by_test_id("viewer-embed").is_checked():
+        page.get_by_test_id("viewer-embed").check()
+    assert page.get_by_test_id("viewer-frame").get_attribute("src") == f"http://127.0.0.1:{service['viewer_port']}/"
+    page.frame_locator("[data-testid=viewer-frame]").locator("canvas").first.wait_for(timeout=60000)
     page.wait_for_timeout(2000)
     shot(page, "session-running")
     page.get_by_test_id("stop").click()

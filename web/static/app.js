@@ -146,11 +146,51 @@
     if (Number(speed.value) > vmax) speed.value = String(vmax);
     if (Number(turn.value) > wmax) turn.value = String(wmax);
     showLimits();
-    const viewer = $("viewer");
     if (info.viewer_port) {
-      const src = `http://${location.hostname}:${info.viewer_port}/`;
-      if (viewer.getAttribute("src") !== src) viewer.setAttribute("src", src);
-      $("viewer-link").href = src;
+      ui.viewerSrc = `http://${location.hostname}:${info.viewer_port}/`;
+      $("viewer-link").href = ui.viewerSrc;
+      const embed = $("viewer-embed");
+      const saved = localStorage.getItem("fusemap.embedViewer");
+      // embedded by default where WebGL has a GPU; a software renderer in the same process as the
+      // page would starve it (the status stops updating), so there the view opens in its own tab
+      embed.checked = saved === null ? !softwareGL() : saved === "1";
+      if (!embed.dataset.wired) {
+        embed.dataset.wired = "1";
+        embed.addEventListener("change", () => {
+          localStorage.setItem("fusemap.embedViewer", embed.checked ? "1" : "0");
+          showViewer();
+        });
+      }
+      showViewer();
+    }
+  }
+
+  function softwareGL() {
+    try {
+      const gl = document.createElement("canvas").getContext("webgl");
+      if (!gl) return true;
+      const ext = gl.getExtension("WEBGL_debug_renderer_info");
+      const name = ext ? String(gl.getParameter(ext.UNMASKED_RENDERER_WEBGL)) : "";
+      return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+    } catch (e) {
+      return true;
+    }
+  }
+
+  function showViewer() {
+    const slot = $("viewer-slot");
+    const frame = $("viewer-frame");
+    if ($("viewer-embed").checked && ui.viewerSrc) {
+      if (frame && frame.getAttribute("src") === ui.viewerSrc) return;
+      slot.innerHTML = "";
+      const f = document.createElement("iframe");
+      f.id = "viewer-frame";
+      f.dataset.testid = "viewer-frame";
+      f.title = "fusemap live 3D view";
+      f.src = ui.viewerSrc;
+      slot.appendChild(f);
+    } else if (frame) {
+      slot.innerHTML = '<p class="viewer-note">The live view is open in its own tab (or tick <em>show here</em>).</p>';
     }
   }
 
