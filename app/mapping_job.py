@@ -77,7 +77,9 @@ def run_mapping(
     (out_dir / "config.yaml").write_text(settings.to_yaml())
     t_wall = time.perf_counter()
     try:
-        result = pipeline.run(source, source.wheel_ticks(), source.imu(), (), on_frame)
+        # external poses (a log's Odometry or PoseStamped topics) reach the prior as the service's sessions do
+        poses = source.poses() if hasattr(source, "poses") else ()
+        result = pipeline.run(source, source.wheel_ticks(), source.imu(), poses, on_frame)
     except SlamError as e:
         # keep what was mapped before the failure: its trajectory and a summary saying why it stopped
         write_failure(out_dir, fusion, pipeline.last_result or PipelineResult(), str(e))
