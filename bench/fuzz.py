@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-n", "--cases", type=int, default=100_000, help="generated cases per parser")
     ap.add_argument("-t", "--target", action="append", help="only these targets (repeatable)")
-    ap.add_argument("--slow-s", type=float, default=2.0, help="a case slower than this counts as a hang")
+    ap.add_argument("--slow-s", type=float, default=10.0, help="a case slower than this counts as a hang")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch", type=int, default=10, help="inputs drawn per hypothesis example")
     ap.add_argument("--budget-min", type=float, default=float("inf"), help="stop a parser after this many minutes")

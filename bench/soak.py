@@ -1,0 +1,320 @@
+"""Soak: one live ingest session on a real ``fusemap serve`` for 10 minutes under load.
+
+    nice -n 10 .venv/bin/python bench/soak.py [--minutes 10] [--out bench/results/soak.md]
+
+A WebSocket ingest client sends RGB-D frames at 30 Hz (the 150 frames of tum_fr1_rpy_head played
+forwards and backwards, so the motion stays continuous), wheel ticks at 100 Hz and IMU samples at
+200 Hz; 10 clients poll ``GET /sessions/{id}/pose`` and 2 read the events stream meanwhile. Every
+5 s the service's resident memory (its process tree) and the session's counts are sampled.
+Reports: RSS over time and its slope after the first minute, frames mapped and dropped against
+frames sent, ticks and IMU samples received against sent (must be equal), pose latency p50/p99 per
+minute; a plot (soak.png) beside the table. The anchor is ``GET /healthz`` polled by one client in
+the same run (the HTTP stack's own floor under the same load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import struct
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "app" / "service"))
+sys.path.insert(0, str(ROOT))
+from service_server import TOKEN, Server  # noqa: E402
+
+FR1 = {"width": 640, "height": 480, "fx": 517.306408, "fy": 516.469215, "cx": 318.643040, "cy": 255.313989,
+       "distortion": [0.262383, -0.953104, -0.005358, 0.002628, 1.163314], "depth_scale": 5000.0}
+
+
+def encoded_frames(folder: Path) -> list[tuple[bytes, bytes]]:
+    """(16-bit PNG depth, JPEG colour) of each frame of a TUM folder, encoded once."""
+    import cv2
+
+    from drivers.tum import TumFolderSource
+
+    src = TumFolderSource.open(folder)
+    out = []
+    for t, rgb, _, dep in src.pairs:
+        colour = cv2.imread(str(folder / rgb), cv2.IMREAD_COLOR)
+        depth = cv2.imread(str(folder / dep), cv2.IMREAD_UNCHANGED)
+        out.append((cv2.imencode(".png", depth)[1].tobytes(), cv2.imencode(".jpg", colour, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()))
+    return out
+
+
+def frame_message(stamp: int, depth_png: bytes, colour_jpg: bytes) -> bytes:
+    header = json.dumps({"stamp_ns": stamp, "depth": {"encoding": "png", "width": 640, "height": 480, "size": len(depth_png)},
+                         "colour": {"encoding": "jpeg", "width": 640, "height": 480, "size": len(colour_jpg)}}).encode()
+    return b"FMF1" + struct.pack("<I", len(header)) + header + depth_png + colour_jpg
+
+
+class Client:
+    """The ingest client: frames, ticks and IMU at their rates until ``seconds`` have passed."""
+
+    def __init__(self, url: str, sid: str, frames: list[tuple[bytes, bytes]], seconds: float, fps: float,
+                 ticks_hz: float, imu_hz: float) -> None:
+        self.url, self.sid, self.frames, self.seconds = url, sid, frames, seconds
+        self.fps, self.ticks_hz, self.imu_hz = fps, ticks_hz, imu_hz
+        self.sent = {"frames": 0, "ticks": 0, "imu": 0}
+        self.errors: list[str] = []
+        self.acks: list[dict] = []
+        self.late_s = 0.0  # the most the sender fell behind its schedule
+
+    async def run(self) -> None:
+        import websockets
+
+        ws_url = self.url.replace("http", "ws", 1) + f"/api/v1/sessions/{self.sid}/ingest?token={TOKEN}"
+        order = list(range(len(self.frames))) + list(range(len(self.frames) - 2, 0, -1))  # forwards, backwards
+        async with websockets.connect(ws_url, max_size=2**24, ping_interval=20, ping_timeout=120) as ws:
+            async def read_acks() -> None:
+                async for m in ws:
+                    a = json.loads(m)
+                    (self.errors.append(a["message"]) if a.get("type") == "error" else self.acks.append(a))
+
+            reader = asyncio.create_task(read_acks())
+            await ws.send(json.dumps({"type": "camera", **FR1}))
+            t0 = time.monotonic()
+            stamp0 = time.time_ns()
+            nf = nt = ni = 0
+            left = 0
+            while True:
+                now = time.monotonic() - t0
+                if now >= self.seconds:
+                    break
+                due = {"f": nf / self.fps, "t": nt / self.ticks_hz, "i": ni / self.imu_hz}
+                kind = min(due, key=due.get)
+                if due[kind] > now:
+                    await asyncio.sleep(due[kind] - now)
+                    continue
+                self.late_s = max(self.late_s, now - due[kind])
+                stamp = stamp0 + int(due[kind] * 1e9)
+                if kind == "f":
+                    d, c = self.frames[order[nf % len(order)]]
+                    await ws.send(frame_message(stamp, d, c))
+                    nf += 1
+                    self.sent["frames"] += 1
+                elif kind == "t":
+                    left += 3
+                    await ws.send(json.dumps({"type": "ticks", "stamp_ns": stamp, "left": left, "right": left, "seq": nt}))
+                    nt += 1
+                    self.sent["ticks"] += 1
+                else:
+                    await ws.send(json.dumps({"type": "imu", "stamp_ns": stamp, "gyro": [0.0, 0.0, 0.0], "accel": [0.0, -9.81, 0.0]}))
+                    ni += 1
+                    self.sent["imu"] += 1
+            await ws.send(json.dumps({"type": "end"}))
+            try:
+                await asyncio.wait_for(reader, 60)
+            except (asyncio.TimeoutError, websockets.ConnectionClosed):
+                pass
+
+
+def poll(url: str, path: str, stop: threading.Event, out: list[tuple[float, float]], errors: list[int]) -> None:
+    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30) as c:
+        while not stop.is_set():
+            t = time.perf_counter()
+            try:
+                r = c.get(path)
+                dt = time.perf_counter() - t
+                if r.status_code == 200:
+                    out.append((time.monotonic(), dt))
+                elif r.status_code != 404:  # 404: before the first frame
+                    errors.append(r.status_code)
+            except httpx.HTTPError:
+                errors.append(-1)
+            time.sleep(0.05)  # each client asks 20 times a second at most, like a dashboard
+
+
+def listen(url: str, sid: str, stop: threading.Event, counts: dict[str, int]) -> None:
+    try:
+        with httpx.stream("GET", f"{url}/api/v1/sessions/{sid}/events", params={"token": TOKEN}, timeout=60) as r:
+            for line in r.iter_lines():
+                if stop.is_set():
+                    return
+                if line.startswith("event:"):
+                    name = line.split(":", 1)[1].strip()
+                    counts[name] = counts.get(name, 0) + 1
+                    if name == "end":
+                        return
+    except httpx.HTTPError as e:
+        counts["error"] = counts.get("error", 0) + 1
+        counts["last_error"] = str(e)  # type: ignore[assignment]
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of a process and its descendants, MB."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for line in open(f"/proc/{p}/status"):
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1])
+            for t in os.listdir(f"/proc/{p}/task"):
+                todo += [int(c) for c in open(f"/proc/{p}/task/{t}/children").read().split()]
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            pass
+    return total / 1024
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs) * 1000, q)) if xs else float("nan")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--ticks-hz", type=float, default=100.0)
+    ap.add_argument("--imu-hz", type=float, default=200.0)
+    ap.add_argument("--pollers", type=int, default=10)
+    ap.add_argument("--listeners", type=int, default=2)
+    ap.add_argument("--data", type=Path, default=Path(os.environ.get("FUSEMAP_DATA", ROOT.parent / "shared" / "data")) / "tum_fr1_rpy_head")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "soak.md")
+    args = ap.parse_args()
+    frames = encoded_frames(args.data)
+    seconds = args.minutes * 60
+    work = Path(tempfile.mkdtemp(prefix="fusemap-soak-"))
+    server = Server(work / "data").start()
+    try:
+        with server.client() as c:
+            sid = c.post("/api/v1/sessions", json={"source": "ingest", "fusion": "auto", "name": "soak"}).json()["id"]
+        client = Client(server.url, sid, frames, seconds, args.fps, args.ticks_hz, args.imu_hz)
+        stop = threading.Event()
+        poses: list[tuple[float, float]] = []
+        health: list[tuple[float, float]] = []
+        errors: list[int] = []
+        events: list[dict[str, int]] = [{} for _ in range(args.listeners)]
+        threads = [threading.Thread(target=poll, args=(server.url, f"/api/v1/sessions/{sid}/pose", stop, poses, errors), daemon=True)
+                   for _ in range(args.pollers)]
+        threads.append(threading.Thread(target=poll, args=(server.url, "/healthz", stop, health, errors), daemon=True))
+        threads += [threading.Thread(target=listen, args=(server.url, sid, stop, e), daemon=True) for e in events]
+        samples: list[dict] = []
+        t_start = time.monotonic()
+
+        def sample() -> None:
+            with server.client() as c:
+                while not stop.is_set():
+                    try:
+                        s = c.get(f"/api/v1/sessions/{sid}").json()
+                        samples.append({"t_s": time.monotonic() - t_start, "rss_mb": tree_rss_mb(server.proc.pid),
+                                        "frames": s["frames"], "dropped": s["dropped_frames"],
+                                        "ticks": s.get("ticks_received"), "imu": s.get("imu_received"), "state": s["state"]})
+                    except (httpx.HTTPError, KeyError, ValueError):
+                        pass
+                    stop.wait(5.0)
+
+        threads.append(threading.Thread(target=sample, daemon=True))
+        for t in threads:
+            t.start()
+        print(f"soak: session {sid}, {args.minutes} min ...", flush=True)
+        asyncio.run(client.run())
+        with server.client() as c:  # the last frames drain, then the session ends
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                s = c.get(f"/api/v1/sessions/{sid}").json()
+                if s["state"] not in ("running", "queued"):
+                    break
+                time.sleep(1)
+            ingest = c.get(f"/api/v1/sessions/{sid}/ingest").json()
+        stop.set()
+        samples.append({"t_s": time.monotonic() - t_start, "rss_mb": tree_rss_mb(server.proc.pid), "frames": s["frames"],
+                        "dropped": s["dropped_frames"], "ticks": s.get("ticks_received"), "imu": s.get("imu_received"),
+                        "state": s["state"]})
+    finally:
+        server.stop()
+    report(args, sid, client, s, ingest, samples, poses, health, errors, events, t_start)
+    return 0
+
+
+def report(args, sid, client: Client, s: dict, ingest: dict, samples, poses, health, errors, events, t_start) -> None:
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".raw.json").write_text(json.dumps({"sent": client.sent, "received": ingest, "final": s, "samples": samples,
+                                                              "poses": poses, "health": health, "t_start": t_start}, default=str))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([x["t_s"] for x in samples]) / 60
+    rss = np.array([x["rss_mb"] for x in samples])
+    after = t >= 1.0
+    slope = float(np.polyfit(t[after], rss[after], 1)[0]) if after.sum() >= 3 else float("nan")
+    minutes = int(np.ceil(args.minutes))
+    rows = []
+    for m in range(minutes):
+        lat = [d for (w, d) in poses if m <= (w - t_start) / 60 < m + 1]
+        hl = [d for (w, d) in health if m <= (w - t_start) / 60 < m + 1]
+        mem = rss[(t >= m) & (t < m + 1)]
+        fr = [x["frames"] for x in samples if m <= x["t_s"] / 60 < m + 1]
+        rows.append((m + 1, len(lat), pct(lat, 50), pct(lat, 99), pct(hl, 50), pct(hl, 99),
+                     float(mem.mean()) if mem.size else float("nan"), (fr[-1] - fr[0]) if len(fr) > 1 else 0))
+    sent, recv = client.sent, ingest.get("received", {})
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(t, rss, ".-")
+    ax[0].set_xlabel("minutes")
+    ax[0].set_ylabel("service RSS (MB, process tree)")
+    ax[0].set_title(f"RSS; slope after minute 1: {slope:+.2f} MB/min")
+    ax[1].plot([r[0] for r in rows], [r[2] for r in rows], "o-", label="pose p50")
+    ax[1].plot([r[0] for r in rows], [r[3] for r in rows], "o-", label="pose p99")
+    ax[1].plot([r[0] for r in rows], [r[5] for r in rows], "x--", label="/healthz p99 (anchor)")
+    ax[1].set_xlabel("minute")
+    ax[1].set_ylabel("ms")
+    ax[1].set_yscale("log")
+    ax[1].legend()
+    ax[1].set_title("GET /pose latency, 10 pollers + 2 event streams")
+    fig.tight_layout()
+    png = args.out.with_suffix(".png")
+    fig.savefig(png, dpi=90)
+    ev = {k: sum(e.get(k, 0) for e in events if isinstance(e.get(k, 0), int)) for k in ("state", "pose", "end", "error")}
+    lines = [
+        "# Soak: one live ingest session for %g minutes" % args.minutes,
+        "",
+        f"Command: `nice -n 10 .venv/bin/python bench/soak.py{'' if args.minutes == 10 else f' --minutes {args.minutes:g}'}` "
+        f"({platform.machine()}, {os.cpu_count()} CPUs shared with other work, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).",
+        "",
+        f"Load: frames {args.fps:g} Hz (tum_fr1_rpy_head forwards and backwards, PNG depth + JPEG colour), wheel ticks "
+        f"{args.ticks_hz:g} Hz, IMU {args.imu_hz:g} Hz over the ingest WebSocket; {args.pollers} clients polling the pose "
+        f"(each at most 20/s), {args.listeners} on the events stream; one client polling /healthz as the anchor.",
+        "",
+        "| | sent | received by the service | mapped | dropped (queue full, counted) |",
+        "|---|---:|---:|---:|---:|",
+        f"| frames | {sent['frames']} | {recv.get('frames')} | {s['frames']} | {s['dropped_frames']} |",
+        f"| wheel ticks | {sent['ticks']} | {recv.get('ticks')} (session: {s.get('ticks_received')}) | | |",
+        f"| IMU samples | {sent['imu']} | {recv.get('imu')} (session: {s.get('imu_received')}) | | |",
+        "",
+        f"Ticks received = sent: **{recv.get('ticks') == sent['ticks'] == s.get('ticks_received')}**; IMU received = sent: "
+        f"**{recv.get('imu') == sent['imu'] == s.get('imu_received')}**. Session state at the end: {s['state']}"
+        f"{' (' + s['error'] + ')' if s.get('error') else ''}; errors answered on the socket: {len(client.errors)}; "
+        f"sender's worst lag behind its schedule: {client.late_s:.3f} s.",
+        "",
+        f"RSS of the service (process tree): {rss[0]:.0f} MB at the start, {rss.max():.0f} MB peak, {rss[-1]:.0f} MB at the end; "
+        f"**slope after the first minute {slope:+.2f} MB/min** (least squares over {int(after.sum())} samples, one per 5 s).",
+        "",
+        f"Requests that failed (not 200/404): {len(errors)}; events received by the 2 streams: {ev}.",
+        "",
+        "| minute | pose requests | pose p50 (ms) | pose p99 (ms) | /healthz p50 (ms) | /healthz p99 (ms) | RSS mean (MB) | frames mapped |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    lines += [f"| {m} | {n} | {a:.1f} | {b:.1f} | {c:.1f} | {d:.1f} | {e:.0f} | {f} |" for m, n, a, b, c, d, e, f in rows]
+    lines += ["", f"![RSS and pose latency]({png.name})", ""]
+    args.out.write_text("\n".join(lines) + "\n")
+    args.out.with_suffix(".json").write_text(json.dumps({"session": sid, "sent": sent, "received": recv, "final": s,
+                                                          "samples": samples, "per_minute": rows, "rss_slope_mb_per_min": slope,
+                                                          "events": ev, "errors": len(errors)}, indent=1, default=str) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
