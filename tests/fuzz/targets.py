@@ -287,8 +287,8 @@ def _tum_run(value: str | bytes) -> Any:
 def _check_trajectory(value: Any, traj: Any) -> None:
     if len(traj) == 0:
         raise Crash("an empty trajectory was accepted")
-    if (np.diff(traj.stamps_ns) <= 0).any():
-        raise Crash("stamps are not increasing")
+    if (np.diff(traj.stamps_ns) < 0).any():  # repeated stamps are kept (TUM's own ground truths have them)
+        raise Crash("stamps go back in time")
     R = traj.poses[:, :3, :3]
     if not np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-6):
         raise Crash("a pose's rotation is not orthonormal")
