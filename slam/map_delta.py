@@ -25,7 +25,8 @@ handed to any other thread.
 
 With loop closure the pipeline's map is a ``slam.submaps.SubmapMap``: integration writes the
 active submap, whose grid a delta reads, its points placed in the world by ``T_world_active``
-(block keys stay in the shared odometry frame). When a loop closure moves the submaps (their
+(block keys stay in the shared odometry frame); a block that older submaps in memory also hold
+carries their surface too (placed by their own ``T_world_odom``), as a full snapshot does. When a loop closure moves the submaps (their
 ``generation`` changes), the next ``delta()`` is a full snapshot of every submap in memory,
 each placed by its own ``T_world_odom``, for the viewer to redraw everything.
 
@@ -165,7 +166,16 @@ class MapChangeTracker:
         changed = np.union1d(pack_keys(written), around[found])
         self._seq += 1
         T = np.asarray(getattr(self.tsdf, "T_world_active", np.eye(4)), dtype=np.float64)
-        return self._extract(changed, [(grid, T, changed)], self._seq, t0, full=False)
+        parts = [(grid, T, changed)]
+        # where older submaps hold the same blocks (the overlap with the previous stretch), their
+        # surface joins the active one's: a block is not emptied by a submap that has just begun
+        for g, Tg in self._grids():
+            if g is grid:
+                continue
+            _, there = self._buf_indices(g, unpack_keys(changed))
+            if there.any():
+                parts.append((g, Tg, changed[there]))
+        return self._extract(changed, parts, self._seq, t0, full=False)
 
     def full_snapshot(self) -> MapDelta:
         """The surface of every block of the map, every submap in memory included (for a viewer

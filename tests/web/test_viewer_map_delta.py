@@ -129,3 +129,21 @@ def test_moved_submaps_give_a_full_redraw_in_the_world(desk):
     finally:
         m.place({0: old})
         desk.tracker.delta()
+
+
+def test_a_new_submap_keeps_the_older_ones_surface_in_shared_blocks(desk):
+    """Blocks a just-begun submap shares with an older one carry both surfaces, as a full snapshot does."""
+    m = desk.tracker.tsdf
+    if not hasattr(m, "start_submap"):
+        pytest.skip("loop closure is off in these settings: the map has no submaps")
+    desk.tracker.delta()
+    old = desk.tracker.full_snapshot()
+    m.start_submap(len(desk.outcomes), m.submaps[-1].T_world_odom)
+    integrate_at(desk, desk.frames[-1], desk.outcomes[-1].T_world_camera)  # one frame: below the weight threshold there
+    d = desk.tracker.delta()
+    assert d is not None and len(m.submaps) >= 2
+    full = desk.tracker.full_snapshot()
+    sel = np.isin(pack_keys(full.block_keys[full.block_index]), pack_keys(d.block_keys))
+    assert np.array_equal(d.points, full.points[sel])  # the same as the whole map has for those blocks
+    kept = np.isin(pack_keys(old.block_keys[old.block_index]), pack_keys(d.block_keys))
+    assert kept.sum() > 0 and len(d.points) == kept.sum()  # the older submap's surface, nothing lost
