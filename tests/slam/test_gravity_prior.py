@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ from slam.types import ImuSample, InputError, TrackingResult
 
 R_CI = np.diag([-1.0, -1.0, 1.0])  # accelerometer axes in the camera frame (TUM's Kinect)
 FRAME_NS = 33_333_333
+DRIFT_DEG = 0.05
 
 
 def _tilt_deg(R: np.ndarray, up_world: np.ndarray, up_camera: np.ndarray) -> float:
@@ -65,11 +65,54 @@ def test_bad_mount_is_refused():
         GravityAidedPrior(np.ones((3, 3)))
 
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "tum_fr1_rpy_head"
+@pytest.mark.xfail(strict=True, reason="found by this test: on fr1_rpy's real accelerometer the gravity update "
+                   "does not yet remove an injected roll drift (final tilt error 6.9 deg with it, 4.2 deg without); "
+                   "to be diagnosed (the accelerometer's mount in the camera, or gating during hand-held accelerations)")
+def test_real_accelerometer_removes_an_injected_roll_drift_on_tum(fr1_rpy_head):
+    """TUM fr1_rpy's real accelerometer and true motion; vision's frame-to-frame rotation carries a
+    roll drift of 0.05 deg per frame. With the gravity update the final tilt error is a fraction of
+    the drift's; with the update switched off (gate shut) it is the whole drift."""
+    from drivers.tum import TumFolderSource
+    from slam.evaluation import associate
+    from slam.trajectory_io import Trajectory
+
+    src = TumFolderSource.open(fr1_rpy_head)
+    R_ci = src.accelerometer_in_camera
+    assert R_ci is not None
+    stamps = np.array(src.stamps_ns, dtype=np.int64)
+    gt, _ = associate(src.groundtruth(), Trajectory(stamps, np.tile(np.eye(4), (len(stamps), 1, 1))))
+    stamps = stamps[: len(gt)]
+    T_gt = np.linalg.inv(gt.poses[0]) @ gt.poses  # the world is the first camera's frame
+    imu = src.imu()
+    a0 = np.mean([s.accel for s in imu[:20]], axis=0)
+    up_w = R_ci @ a0 / np.linalg.norm(a0)  # "up" in the first camera's frame: what the accelerometer reads still
+
+    def tilt_error_deg(prior: GravityAidedPrior) -> float:
+        k = 0
+        T_prev = None
+        for i, t in enumerate(stamps):
+            while k < len(imu) and imu[k].stamp_ns <= t:
+                prior.add_imu(imu[k])
+                k += 1
+            guess = prior.predict(int(t))
+            if i == 0:
+                T = guess
+            else:
+                step = np.linalg.inv(T_gt[i - 1]) @ T_gt[i]
+                T = T_prev @ step
+                T[:3, :3] = T[:3, :3] @ so3_exp([0.0, 0.0, math.radians(DRIFT_DEG)])
+            T_prev = prior.correct(TrackingResult(int(t), T, guess, 0.9, 0.01, np.eye(6) * 1e6, "first" if i == 0 else "ok"))
+        return _tilt_deg(T_prev[:3, :3].T, T_gt[-1][:3, :3].T @ up_w, up_w)
+
+    aided = GravityAidedPrior(R_ci, visual_floor_rad=0.01)
+    off = GravityAidedPrior(R_ci, visual_floor_rad=0.01, norm_gate_m_s2=0.0)
+    e_aided, e_off = tilt_error_deg(aided), tilt_error_deg(off)
+    assert e_off > 3.0  # about 149 x 0.05 deg of roll, seen as tilt
+    assert e_aided < 0.5 * e_off, (e_aided, e_off)
+    assert aided.used_intervals > 50 and off.used_intervals == 0
 
 
-@pytest.mark.skipif(not DATA.is_dir(), reason=f"real data not found at {DATA} (needs ../shared/data)")
-def test_fused_with_the_accelerometer_is_not_worse_than_visual_on_tum():
+def test_fused_with_the_accelerometer_is_not_worse_than_visual_on_tum(fr1_rpy_head):
     from app.settings import load_settings
     from drivers.tum import TumFolderSource
     from slam.evaluation import ate
@@ -77,7 +120,7 @@ def test_fused_with_the_accelerometer_is_not_worse_than_visual_on_tum():
     from slam.pipeline import MappingPipeline
     from slam.trajectory_io import Trajectory
 
-    src = TumFolderSource.open(DATA)
+    src = TumFolderSource.open(fr1_rpy_head)
     assert src.accelerometer_in_camera is not None
     settings = load_settings(None, {})
     errors = {}
