@@ -1,12 +1,23 @@
 #!/usr/bin/env python3
-"""fusemap's engine side by side with Open3D's own dense SLAM loop, in one run on one TUM folder.
+"""fusemap's engine side by side with Open3D's own dense SLAM loop, in one run.
 
 usage: python bench/engine.py [TUM_FOLDER] [--device CPU:0] [--repeat 1] [--out bench/results]
+       python bench/engine.py --suite [--seconds 3] ...
 
-Each configuration runs in its own process (so peak RSS is its own), in turn, on the same
-data: the Open3D loop (anchor), `fusemap map` with default settings, and `fusemap map --fast`.
-Writes engine_<data>_<device>.json and .md: ATE RMSE (SE(3)-aligned, the same figure as
-`evo_ape tum GT EST -a`), fps, peak RSS, and the ratios to the anchor.
+Each configuration runs in its own process (so peak RSS is its own), in turn on the same data,
+the anchor first (interleaved: on a shared machine load moves, so ratios are read within a
+repeat): Open3D's loop as its example runs it (anchor), Open3D's loop tuned (fr1 undistortion,
+depth_max 2.2 m; a second anchor), `fusemap map` with default settings and `fusemap map --fast`.
+Every sequence also gets the still-camera row: what a camera reported as never moving scores.
+
+Figures: ATE RMSE (SE(3)-aligned, as `evo_ape tum GT EST -a`), RPE per frame (translation mm,
+rotation deg, as `evo_rpe tum GT EST` with delta 1 frame), fps and its ratio to the anchor's in
+the same repeat, peak RSS, lost frames.
+
+``--suite``: the real tum_fr1_rpy_head plus the real motions (tum_fr1_rpy_head's ground truth and
+trajectories/freiburg1_xyz-groundtruth.txt) replayed by the simulator's hand-held mode in the lab
+and the corridor with Kinect v1 noise (``fusemap simulate WORLD --trajectory ... --camera kinect1``;
+the first ``--seconds`` of each, rendered once into bench/results/tmp/suite).
 """
 
 from __future__ import annotations
@@ -23,10 +34,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from slam.evaluation import ate  # noqa: E402
+from slam.evaluation import ate, rpe, still_camera  # noqa: E402
 from slam.trajectory_io import read_tum  # noqa: E402
 
-DEFAULT_DATA = Path(os.environ.get("FUSEMAP_DATA", ROOT.parent / "shared" / "data")) / "tum_fr1_rpy_head"
+DATA = Path(os.environ.get("FUSEMAP_DATA", ROOT.parent / "shared" / "data"))
+DEFAULT_DATA = DATA / "tum_fr1_rpy_head"
+ANCHOR = "open3d loop (anchor)"
 
 
 def _fusemap(data: Path, out: Path, device: str, extra: list[str]) -> dict:
@@ -37,11 +50,11 @@ def _fusemap(data: Path, out: Path, device: str, extra: list[str]) -> dict:
     return {"fps": s["fps"], "peak_rss_mb": s["peak_rss_mb"], "traj": out / "trajectory.tum", "lost": s["lost_frames"]}
 
 
-def _open3d(data: Path, out: Path, device: str) -> dict:
+def _open3d(data: Path, out: Path, device: str, extra: list[str]) -> dict:
     traj = out / "trajectory.tum"
     out.mkdir(parents=True, exist_ok=True)
     r = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "open3d_loop.py"), str(data), str(traj), "--device", device],
+        [sys.executable, str(ROOT / "bench" / "open3d_loop.py"), str(data), str(traj), "--device", device, *extra],
         check=True, capture_output=True, text=True,
     )
     rec = json.loads(r.stdout.strip().splitlines()[-1])
@@ -49,10 +62,68 @@ def _open3d(data: Path, out: Path, device: str) -> dict:
 
 
 CONFIGS = {
-    "open3d loop (anchor)": lambda d, o, dev: _open3d(d, o, dev),
+    ANCHOR: lambda d, o, dev: _open3d(d, o, dev, []),
+    "open3d loop tuned (undistorted, depth_max 2.2)": lambda d, o, dev: _open3d(d, o, dev, ["--undistort", "--depth-max", "2.2"]),
     "fusemap default": lambda d, o, dev: _fusemap(d, o, dev, []),
     "fusemap --fast": lambda d, o, dev: _fusemap(d, o, dev, ["--fast"]),
 }
+
+
+def suite_sequences(seconds: float) -> list[Path]:
+    """The real head and the replays (rendered once, kept under the ignored bench/results/tmp)."""
+    from drivers.sim.handheld import write_handheld
+
+    seqs = [DEFAULT_DATA]
+    motions = {"rpy": DEFAULT_DATA / "groundtruth.txt", "xyz": DATA / "trajectories" / "freiburg1_xyz-groundtruth.txt"}
+    for world in ("lab", "corridor"):
+        for name, gt in motions.items():
+            out = ROOT / "bench" / "results" / "tmp" / "suite" / f"{world}_{name}_{seconds:g}s"
+            if not (out / "groundtruth.txt").is_file():
+                print(f"rendering {out.name}", flush=True)
+                write_handheld(world, gt, out, camera="kinect1", seed=1, duration_s=seconds, overwrite=True)
+            seqs.append(out)
+    return seqs
+
+
+def measure(data: Path, device: str, repeat: int, tmp: Path) -> list[dict]:
+    gt = read_tum(data / "groundtruth.txt")
+    rows: dict[str, dict] = {n: {k: [] for k in ("ate", "rpe_m", "rpe_deg", "fps", "ratio", "rss", "lost")} for n in CONFIGS}
+    stamps = None
+    for rep in range(repeat):
+        anchor_fps = None
+        for name, run in CONFIGS.items():
+            r = run(data, tmp / f"{data.name}_{rep}_{list(CONFIGS).index(name)}", device)
+            est = read_tum(r["traj"])
+            stamps = est.stamps_ns
+            rel = rpe(gt, est, 1, "frames")
+            row = rows[name]
+            row["ate"].append(ate(gt, est).rmse)
+            row["rpe_m"].append(rel.rmse)
+            row["rpe_deg"].append(rel.rotation.rmse)
+            row["fps"].append(r["fps"])
+            anchor_fps = anchor_fps or r["fps"]
+            row["ratio"].append(r["fps"] / anchor_fps)
+            row["rss"].append(r["peak_rss_mb"])
+            row["lost"].append(r["lost"])
+            print(f"{data.name} {name}: ATE {row['ate'][-1]:.4f} m, RPE {1000 * rel.rmse:.2f} mm "
+                  f"{rel.rotation.rmse:.3f} deg, {r['fps']:.2f} fps (x{row['ratio'][-1]:.2f})", flush=True)
+    med = statistics.median
+    table = [{
+        "data": data.name, "config": name, "ate_rmse_m": round(med(r["ate"]), 4), "ate_rmse_max_m": round(max(r["ate"]), 4),
+        "rpe_frame_mm": round(1000 * med(r["rpe_m"]), 2), "rpe_frame_deg": round(med(r["rpe_deg"]), 3),
+        "fps": round(med(r["fps"]), 2), "fps_ratio": round(med(r["ratio"]), 2), "peak_rss_mb": round(max(r["rss"]), 0),
+        "lost_frames": None if r["lost"][0] is None else max(r["lost"]),
+    } for name, r in rows.items()]
+    still = still_camera(gt, stamps)
+    table.append({"data": data.name, "config": "still camera (does nothing)", "ate_rmse_m": round(still["ate_rmse_m"], 4),
+                  "ate_rmse_max_m": None, "rpe_frame_mm": round(1000 * still["rpe_frame_m"], 2),
+                  "rpe_frame_deg": round(still["rpe_frame_deg"], 3), "fps": None, "fps_ratio": None, "peak_rss_mb": None,
+                  "lost_frames": None})
+    return table
+
+
+def _cell(v, fmt: str) -> str:
+    return "" if v is None else format(v, fmt)
 
 
 def main() -> None:
@@ -60,57 +131,38 @@ def main() -> None:
     ap.add_argument("data", nargs="?", default=str(DEFAULT_DATA))
     ap.add_argument("--device", default="CPU:0")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--suite", action="store_true", help="the real head and the replayed real motions in two worlds")
+    ap.add_argument("--seconds", type=float, default=3.0, help="length of each replay in --suite")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     a = ap.parse_args()
-    data = Path(a.data)
-    gt = read_tum(data / "groundtruth.txt")
-    rows: dict[str, dict] = {name: {"ate_rmse_m": [], "fps": [], "peak_rss_mb": [], "lost": []} for name in CONFIGS}
+    seqs = suite_sequences(a.seconds) if a.suite else [Path(a.data)]
+    table: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for rep in range(a.repeat):
-            for name, run in CONFIGS.items():
-                r = run(data, Path(tmp) / f"{rep}_{name.split()[0]}_{len(rows[name]['fps'])}", a.device)
-                rows[name]["ate_rmse_m"].append(ate(gt, read_tum(r["traj"])).rmse)
-                rows[name]["fps"].append(r["fps"])
-                rows[name]["peak_rss_mb"].append(r["peak_rss_mb"])
-                rows[name]["lost"].append(r["lost"])
-                print(f"{name}: ATE {rows[name]['ate_rmse_m'][-1]:.4f} m, {r['fps']:.2f} fps", flush=True)
-    anchor = rows["open3d loop (anchor)"]
-    a_fps = statistics.median(anchor["fps"])
-    a_ate = statistics.median(anchor["ate_rmse_m"])
-    table = []
-    for name, r in rows.items():
-        fps = statistics.median(r["fps"])
-        ate_m = statistics.median(r["ate_rmse_m"])
-        table.append({
-            "config": name,
-            "ate_rmse_m": round(ate_m, 4),
-            "ate_rmse_max_m": round(max(r["ate_rmse_m"]), 4),
-            "fps": round(fps, 2),
-            "peak_rss_mb": round(max(r["peak_rss_mb"]), 0),
-            "fps_ratio": round(fps / a_fps, 2),
-            "ate_ratio": round(ate_m / a_ate, 2),
-            "lost_frames": None if r["lost"][0] is None else max(r["lost"]),  # the worst run
-        })
-    meta = {
-        "data": data.name, "device": a.device, "repeat": a.repeat, "cpu_count": os.cpu_count(),
-        "machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-    }
+        for data in seqs:
+            table += measure(data, a.device, a.repeat, Path(tmp))
+    meta = {"data": [s.name for s in seqs], "device": a.device, "repeat": a.repeat, "cpu_count": os.cpu_count(),
+            "machine": platform.processor() or platform.machine(), "python": platform.python_version()}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = f"engine_{data.name}_{a.device.replace(':', '').lower()}"
+    stem = ("engine_suite" if a.suite else f"engine_{seqs[0].name}") + f"_{a.device.replace(':', '').lower()}"
     (out / f"{stem}.json").write_text(json.dumps({"meta": meta, "rows": table}, indent=2))
+    title = "the suite (real head, real motions replayed in the lab and the corridor)" if a.suite else seqs[0].name
     lines = [
-        f"# Engine vs Open3D's dense SLAM loop: {data.name}, {a.device}, {a.repeat} run(s), {os.cpu_count()} cores",
+        f"# Engine vs Open3D's dense SLAM loop: {title}, {a.device}, {a.repeat} run(s), {os.cpu_count()} cores",
         "",
-        "| config | ATE RMSE (m) | worst run | fps | fps / anchor | ATE / anchor | peak RSS (MB) | lost |",
-        "|---|---|---|---|---|---|---|---|",
+        "| sequence | config | ATE RMSE (m) | worst run | RPE/frame (mm) | RPE/frame (deg) | fps | fps / anchor | peak RSS (MB) | lost |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for t in table:
         lines.append(
-            f"| {t['config']} | {t['ate_rmse_m']:.4f} | {t['ate_rmse_max_m']:.4f} | {t['fps']:.2f} | "
-            f"{t['fps_ratio']:.2f} | {t['ate_ratio']:.2f} | {t['peak_rss_mb']:.0f} | {t['lost_frames']} |"
+            f"| {t['data']} | {t['config']} | {t['ate_rmse_m']:.4f} | {_cell(t['ate_rmse_max_m'], '.4f')} | "
+            f"{t['rpe_frame_mm']:.2f} | {t['rpe_frame_deg']:.3f} | {_cell(t['fps'], '.2f')} | {_cell(t['fps_ratio'], '.2f')} | "
+            f"{_cell(t['peak_rss_mb'], '.0f')} | {_cell(t['lost_frames'], 'd')} |"
         )
-    lines += ["", f"Produced by `python bench/engine.py {a.data} --device {a.device} --repeat {a.repeat}`."]
+    cmd = "python bench/engine.py " + (f"--suite --seconds {a.seconds:g}" if a.suite else a.data)
+    lines += ["", "fps / anchor: the median over repeats of each run's ratio to the anchor run just before it. "
+              "The still camera's row is the sequence's trivial baseline.",
+              "", f"Produced by `{cmd} --device {a.device} --repeat {a.repeat}`."]
     (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -21,7 +21,9 @@ from slam.types import SlamError
 
 # The documented fast preset: coarser voxels (1.5 cm, truncation 4 voxels) make integration and ray
 # casting cheaper, and the ray cast reads the nearest voxel instead of taking a Newton step onto the
-# TSDF's zero (mapping.raycast_nearest_voxel; 0.0208 against 0.0203 m on tum_fr1_rpy_head); the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
+# TSDF's zero (mapping.raycast_nearest_voxel; 0.0208 against 0.0203 m on tum_fr1_rpy_head), and no
+# free-space layer is integrated (0.0201 m on the head, 0.0020 against 0.0017 m on the lab replay;
+# 122 against 147 ms CPU a frame); the feature term tracks 500 corners by optical flow instead of matching 1000 ORB
 # descriptors; tracking stays at half resolution, integration at full.
 FAST_PRESET: dict[str, Any] = {
     "mapping": {"voxel_size_m": 0.015, "trunc_voxels": 4, "refine_raycast": False, "free_space_blocks": False},
@@ -51,7 +53,7 @@ def map_command(
     method: Annotated[Optional[str], typer.Option(help="tracking: point-to-plane | intensity | hybrid")] = None,
     voxel_size: Annotated[Optional[float], typer.Option("--voxel-size", help="TSDF voxel size, metres")] = None,
     tracking_scale: Annotated[Optional[float], typer.Option(help="tracking resolution factor (0.5 = half)")] = None,
-    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, nearest-voxel ray cast, optical-flow features (about 1.3x the default's fps)")] = False,
+    fast: Annotated[bool, typer.Option("--fast", help="fast preset: 1.5 cm voxels, nearest-voxel ray cast, optical-flow features (about 1.4x the default's fps)")] = False,
     fusion: Annotated[
         str, typer.Option(help=f"use of external data: {AUTO} (fused when the recording has wheels) | {' | '.join(FUSION_CHOICES[1:])}")
     ] = AUTO,
