@@ -118,7 +118,11 @@ def write_results(
     files = {"trajectory": "trajectory.tum", f"trajectory_{fusion}": f"trajectory_{fusion}.tum"}
     if write_mesh:
         mesh = pipeline.map.mesh(settings.mapping.mesh_weight_threshold)
-        o3d.t.io.write_triangle_mesh(str(out_dir / "mesh.ply"), mesh)
+        tmp = out_dir / "mesh.tmp.ply"
+        if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):  # Open3D says False (disk full, ...) instead of raising
+            tmp.unlink(missing_ok=True)
+            raise OSError(f"could not write {out_dir / 'mesh.ply'} (is the disk full?)")
+        tmp.replace(out_dir / "mesh.ply")
         files["mesh"] = "mesh.ply"
     if write_map:
         pipeline.map.save(out_dir / "map.npz")

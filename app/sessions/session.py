@@ -560,7 +560,9 @@ class Session:
                 raise SessionNotFound(f"session {self.info.id}'s map has no surface seen often enough to mesh yet; ask again")
             path = self.store.folder / "mesh_live.ply"
             tmp = self.store.folder / "mesh_live.tmp.ply"
-            o3d.t.io.write_triangle_mesh(str(tmp), mesh)
+            if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):  # False when the disk is full
+                tmp.unlink(missing_ok=True)
+                raise OSError(f"could not write {path} (is the disk full?)")
             tmp.replace(path)
             self.mesh_cache["live"] = (self._integrated_frames, path)
             return path
