@@ -112,7 +112,11 @@ def map_once(src_dir: Path, loop: bool, laps: int = 1, budget_mb: float = 0.0, b
     out["per_lap"] = per_lap
     out["peak_rss_mb"] = round(max(r[2] for r in per_frame), 1)
     if drop:
-        after = [o for o in result.outcomes if o.index >= drop[1]]
+        # lost frames have no pose of their own (the prior's guess): the figures are of tracked frames
+        tracked = [o for o in result.outcomes if o.tracking.status != "lost"]
+        et = Trajectory(np.array([o.stamp_ns for o in tracked]), np.array([o.T_world_camera for o in tracked]))
+        out["ate_tracked_m"] = round(ate(gt, et).rmse, 5)
+        after = [o for o in tracked if o.index >= drop[1]]
         resumed = next((o.index for o in after if o.tracking.status != "lost"), None)
         out["gap"] = list(drop)
         out["resumed_at"] = resumed
@@ -120,7 +124,7 @@ def map_once(src_dir: Path, loop: bool, laps: int = 1, budget_mb: float = 0.0, b
         ea = Trajectory(np.array([o.stamp_ns for o in after]), np.array([o.T_world_camera for o in after]))
         ga, eb = associate(gt, ea, max_diff_s=0.02)
         # the poses after the gap, in the frame the whole run was aligned in
-        A = ate(gt, est).as_dict().get("T_ref_est")
+        A = ate(gt, et).as_dict().get("T_ref_est")
         A = np.eye(4) if A is None else np.asarray(A)
         err = [np.linalg.norm(p[:3, 3] - (A @ q)[:3, 3]) for p, q in zip(ga.poses, eb.poses)]
         out["ate_after_gap_m"] = round(float(np.sqrt(np.mean(np.square(err)))), 5)
@@ -225,6 +229,7 @@ def main() -> None:
     ap.add_argument("--laps", type=int, default=3)
     ap.add_argument("--budgets", type=float, nargs="+", default=[0.0, 400.0], help="memory budgets to run (0 = none)")
     ap.add_argument("--gap", type=int, default=30)
+    ap.add_argument("--reuse-baseline", action="store_true", help="gap: keep the run without the gap from the last results")
     a = ap.parse_args()
     cmd = "nice -n 10 .venv/bin/python bench/global_consistency.py " + " ".join(sys.argv[1:])
     if a.part == "report":
@@ -242,7 +247,10 @@ def main() -> None:
         else:
             n = len(open_source(str(src)))
             todo = [dict(loop=True), dict(loop=True, drop=(n // 2, n // 2 + a.gap))]
-        res = {"command": cmd, "runs": []}
+            if a.reuse_baseline and path.is_file():  # the run without the gap from the last time
+                res = {"command": cmd, "runs": [json.loads(path.read_text())["runs"][0]]}
+                todo = todo[1:]
+        res = res if a.part == "gap" and a.reuse_baseline and path.is_file() else {"command": cmd, "runs": []}
         for kw in todo:  # each run written as soon as it is done
             res["runs"].append(map_once(src, **kw))
             path.write_text(json.dumps(res, indent=2))
