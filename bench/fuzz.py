@@ -105,7 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-min", type=float, default=float("inf"), help="stop a parser after this many minutes")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fuzz.md")
     ap.add_argument("--merge", action="store_true", help="keep the other parsers' rows of an earlier run (its .json)")
+    ap.add_argument("--combine", type=Path, nargs="+", help="only write --out from the .json files of runs made one parser "
+                    "per process (run side by side)")
     args = ap.parse_args(argv)
+    if args.combine:
+        results = {}
+        for f in args.combine:
+            results.update(json.loads(f.read_text()))
+        write(args, {t.name: results[t.name] for t in TARGETS if t.name in results})
+        return 1 if any(r["crashes"] for r in results.values()) else 0
     chosen = [t for t in TARGETS if not args.target or t.name in args.target]
     results = {}
     earlier = args.out.with_suffix(".json")
@@ -145,7 +153,7 @@ def write(args, results: dict) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     cmd = "nice -n 10 .venv/bin/python bench/fuzz.py" + (f" -n {args.cases}" if args.cases != 100_000 else "") + "".join(
         f" -t {t}" for t in args.target or []
-    )
+    ) + (f" --budget-min {args.budget_min:g}" if args.budget_min != float("inf") else "")
     for name, r in results.items():
         r.setdefault("command", cmd)
     lines = [
@@ -155,6 +163,9 @@ def write(args, results: dict) -> None:
         "targets and strategies in `tests/fuzz/targets.py`; `--merge` keeps the rows of earlier runs).",
         f"Machine: {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
+        "",
+        "Each parser ran in its own process, side by side with the others on a shared 2-core machine; a parser whose "
+        "time budget ran out before 10^5 cases shows the cases it reached (`partial`: its last checkpoint, every 5000 cases).",
         "",
         "A crash is any exception other than the parser's own error type, a message that is not one clear line "
         f"(empty, several lines, over 600 characters), a returned value failing its checks, or a case slower than {args.slow_s} s.",
@@ -166,7 +177,7 @@ def write(args, results: dict) -> None:
         lines.append(
             f"| {name} | {r['what']} | {r['cases']} | {r['accepted']} | {r['rejected']} | {r['crashes']} | "
             f"{r['distinct_messages']} | {r['distinct_kinds']} | {r['slowest_case_s']:.3f} s | {r['seconds']:.0f} s"
-            f"{' (running)' if r.get('partial') else ''} |"
+            f"{' (partial)' if r.get('partial') or r['cases'] < 100_000 else ''} |"
         )
     for name, r in results.items():
         lines += ["", f"## {name}: most frequent kinds of rejection", ""]

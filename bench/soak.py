@@ -72,52 +72,63 @@ class Client:
         self.late_s = 0.0  # the most the sender fell behind its schedule
 
     async def run(self) -> None:
+        """Sends on schedule; when the connection drops it reconnects (counted, with the reason) and
+        goes on. A message counts as sent once the socket took it."""
         import websockets
 
         ws_url = self.url.replace("http", "ws", 1) + f"/api/v1/sessions/{self.sid}/ingest?token={TOKEN}"
         order = list(range(len(self.frames))) + list(range(len(self.frames) - 2, 0, -1))  # forwards, backwards
-        async with websockets.connect(ws_url, max_size=2**24, ping_interval=20, ping_timeout=120) as ws:
-            async def read_acks() -> None:
-                async for m in ws:
-                    a = json.loads(m)
-                    (self.errors.append(a["message"]) if a.get("type") == "error" else self.acks.append(a))
-
-            reader = asyncio.create_task(read_acks())
-            await ws.send(json.dumps({"type": "camera", **FR1}))
-            t0 = time.monotonic()
-            stamp0 = time.time_ns()
-            nf = nt = ni = 0
-            left = 0
-            while True:
-                now = time.monotonic() - t0
-                if now >= self.seconds:
-                    break
-                due = {"f": nf / self.fps, "t": nt / self.ticks_hz, "i": ni / self.imu_hz}
-                kind = min(due, key=due.get)
-                if due[kind] > now:
-                    await asyncio.sleep(due[kind] - now)
-                    continue
-                self.late_s = max(self.late_s, now - due[kind])
-                stamp = stamp0 + int(due[kind] * 1e9)
-                if kind == "f":
-                    d, c = self.frames[order[nf % len(order)]]
-                    await ws.send(frame_message(stamp, d, c))
-                    nf += 1
-                    self.sent["frames"] += 1
-                elif kind == "t":
-                    left += 3
-                    await ws.send(json.dumps({"type": "ticks", "stamp_ns": stamp, "left": left, "right": left, "seq": nt}))
-                    nt += 1
-                    self.sent["ticks"] += 1
-                else:
-                    await ws.send(json.dumps({"type": "imu", "stamp_ns": stamp, "gyro": [0.0, 0.0, 0.0], "accel": [0.0, -9.81, 0.0]}))
-                    ni += 1
-                    self.sent["imu"] += 1
-            await ws.send(json.dumps({"type": "end"}))
+        t0 = time.monotonic()
+        stamp0 = time.time_ns()
+        n = {"f": 0, "t": 0, "i": 0}
+        rate = {"f": self.fps, "t": self.ticks_hz, "i": self.imu_hz}
+        left = 0
+        self.reconnects: list[tuple[float, str]] = []
+        while time.monotonic() - t0 < self.seconds:
             try:
-                await asyncio.wait_for(reader, 60)
-            except (asyncio.TimeoutError, websockets.ConnectionClosed):
-                pass
+                async with websockets.connect(ws_url, max_size=2**24, ping_interval=20, ping_timeout=120) as ws:
+                    async def read_acks() -> None:
+                        try:
+                            async for m in ws:
+                                a = json.loads(m)
+                                (self.errors.append(a["message"]) if a.get("type") == "error" else self.acks.append(a))
+                        except websockets.ConnectionClosed:
+                            pass
+
+                    reader = asyncio.create_task(read_acks())
+                    await ws.send(json.dumps({"type": "camera", **FR1}))
+                    while True:
+                        now = time.monotonic() - t0
+                        if now >= self.seconds:
+                            break
+                        due = {k: n[k] / rate[k] for k in n}
+                        kind = min(due, key=due.get)
+                        if due[kind] > now:
+                            await asyncio.sleep(due[kind] - now)
+                            continue
+                        self.late_s = max(self.late_s, now - due[kind])
+                        stamp = stamp0 + int(due[kind] * 1e9)
+                        if kind == "f":
+                            d, c = self.frames[order[n["f"] % len(order)]]
+                            await ws.send(frame_message(stamp, d, c))
+                            self.sent["frames"] += 1
+                        elif kind == "t":
+                            await ws.send(json.dumps({"type": "ticks", "stamp_ns": stamp, "left": left + 3, "right": left + 3, "seq": n["t"]}))
+                            left += 3
+                            self.sent["ticks"] += 1
+                        else:
+                            await ws.send(json.dumps({"type": "imu", "stamp_ns": stamp, "gyro": [0.0, 0.0, 0.0], "accel": [0.0, -9.81, 0.0]}))
+                            self.sent["imu"] += 1
+                        n[kind] += 1
+                    await ws.send(json.dumps({"type": "end"}))
+                    try:
+                        await asyncio.wait_for(reader, 60)
+                    except asyncio.TimeoutError:
+                        pass
+            except (websockets.ConnectionClosed, OSError) as e:
+                self.reconnects.append((round(time.monotonic() - t0, 1), f"{type(e).__name__}: {e}"))
+                print(f"soak: connection lost at {time.monotonic() - t0:.0f} s ({e}); reconnecting", flush=True)
+                await asyncio.sleep(0.5)
 
 
 def poll(url: str, path: str, stop: threading.Event, out: list[tuple[float, float]], errors: list[int]) -> None:
@@ -297,7 +308,8 @@ def report(args, sid, client: Client, s: dict, ingest: dict, samples, poses, hea
         f"Ticks received = sent: **{recv.get('ticks') == sent['ticks'] == s.get('ticks_received')}**; IMU received = sent: "
         f"**{recv.get('imu') == sent['imu'] == s.get('imu_received')}**. Session state at the end: {s['state']}"
         f"{' (' + s['error'] + ')' if s.get('error') else ''}; errors answered on the socket: {len(client.errors)}; "
-        f"sender's worst lag behind its schedule: {client.late_s:.3f} s.",
+        f"sender's worst lag behind its schedule: {client.late_s:.3f} s; WebSocket reconnects: {len(client.reconnects)} "
+        f"{client.reconnects[:5] if client.reconnects else ''}.",
         "",
         f"RSS of the service (process tree): {rss[0]:.0f} MB at the start, {rss.max():.0f} MB peak, {rss[-1]:.0f} MB at the end; "
         f"**slope after the first minute {slope:+.2f} MB/min** (least squares over {int(after.sum())} samples, one per 5 s).",
