@@ -224,7 +224,8 @@ def compare_optimisers(pipeline, gt: Trajectory) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("part", choices=["loop", "laps", "gap", "walls", "report"])
+    ap.add_argument("part", choices=["loop", "laps", "gap", "walls", "drift", "report"])
+    ap.add_argument("--maps", nargs="+", default=[], help="drift: `fusemap map` output folders of the recording SOURCE")
     ap.add_argument("source", nargs="?")
     ap.add_argument("--laps", type=int, default=3)
     ap.add_argument("--budgets", type=float, nargs="+", default=[0.0, 400.0], help="memory budgets to run (0 = none)")
@@ -236,7 +237,17 @@ def main() -> None:
         return report()
     src = Path(a.source)
     path = RESULTS / f"global_{a.part}.json"
-    if a.part == "walls":  # a `fusemap map --loop-closure` output folder
+    if a.part == "drift":  # end-to-start drift of finished `fusemap map` runs of the recording
+        from slam.trajectory_io import read_tum
+
+        gt = read_tum(src / "groundtruth.txt")
+        res = {"command": cmd, "drift": {}}
+        for m in a.maps:
+            g, e = associate(gt, read_tum(Path(m) / "trajectory.tum"), max_diff_s=0.02)
+            summary = json.loads((Path(m) / "summary.json").read_text())
+            res["drift"][m] = {"end_to_start_drift_m": round(_drift(g.poses[0], g.poses[-1], e.poses[0], e.poses[-1]), 4),
+                               "ate_rmse_m": summary.get("ate_rmse_m"), "loop_closures": summary.get("loop_closures", {}).get("accepted")}
+    elif a.part == "walls":  # a `fusemap map --loop-closure` output folder
         summary = json.loads((src / "summary.json").read_text())
         res = {"command": cmd, "map": str(src), "ate_rmse_m": summary.get("ate_rmse_m"), "walls": walls_of_saved_map(src)}
     else:
@@ -260,6 +271,15 @@ def main() -> None:
 
 def report() -> None:
     lines = ["# Global consistency (loop closure, relocalization, bounded memory)", ""]
+    dr = RESULTS / "global_drift.json"
+    if dr.is_file():
+        d = json.loads(dr.read_text())
+        lines += ["## end-to-start drift after the lap", "", f"Command: `{d['command']}` (on the outputs of "
+                  "`fusemap map bench/results/tmp/loop_s3 --out DIR --fusion visual --no-loop-closure` and `--loop-closure`)", "",
+                  "| run | end-to-start drift m | ATE m | loops accepted |", "|---|---|---|---|"]
+        for k, v in d["drift"].items():
+            lines.append(f"| {k} | {v['end_to_start_drift_m']} | {v['ate_rmse_m']:.4f} | {v['loop_closures']} |")
+        lines.append("")
     w = RESULTS / "global_walls.json"
     if w.is_file():
         d = json.loads(w.read_text())
