@@ -209,12 +209,13 @@ def compare_optimisers(pipeline, gt: Trajectory) -> dict:
     for backend in ("open3d", "gtsam"):
         g = PoseGraph.from_arrays(g0.to_arrays(), backend)
         g.poses = [T.copy() for T in odo]
-        t = time.perf_counter()
         try:
-            poses = g.optimize()
+            g.optimize()  # once untimed: the first call imports the library
         except ImportError as e:
             out[backend] = {"error": str(e)}
             continue
+        t = time.perf_counter()
+        poses = g.optimize()
         dt = time.perf_counter() - t
         out[backend] = {"seconds": round(dt, 3), "keyframe_ate_m": round(ate(gt, Trajectory(stamps, np.array(poses))).rmse, 5)}
     out["odometry"] = {"keyframe_ate_m": round(ate(gt, Trajectory(stamps, np.array(odo))).rmse, 5)}
