@@ -116,8 +116,13 @@ def write_results(
     write_tum(out_dir / "trajectory.tum", est)
     write_tum(out_dir / f"trajectory_{fusion}.tum", est)  # the same poses, named by mode for side-by-side runs
     files = {"trajectory": "trajectory.tum", f"trajectory_{fusion}": f"trajectory_{fusion}.tum"}
-    if write_mesh:
-        mesh = pipeline.map.mesh(settings.mapping.mesh_weight_threshold)
+    notes: dict[str, str] = {}
+    mesh = pipeline.map.mesh(settings.mapping.mesh_weight_threshold) if write_mesh else None
+    if mesh is not None and ("positions" not in mesh.vertex or len(mesh.vertex.positions) == 0):
+        notes["mesh_note"] = (f"no mesh: no surface was seen {settings.mapping.mesh_weight_threshold:g} times "
+                              "(mapping.mesh_weight_threshold); map more frames or lower the threshold")
+        mesh = None
+    if mesh is not None:
         tmp = out_dir / "mesh.tmp.ply"
         if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):  # Open3D says False (disk full, ...) instead of raising
             tmp.unlink(missing_ok=True)
@@ -147,6 +152,7 @@ def write_results(
         summary["prior"] = json.loads(json.dumps(prior.stats(), default=float))
     loop = getattr(pipeline, "loop", None)  # loop closures: accepted, rejected, each with its frames and residual
     summary["loop_closures"] = loop.summary() if loop is not None else {"enabled": False, "accepted": 0}
+    summary.update(notes)
     if extra:
         summary.update(extra)
     summary.update(evaluate(groundtruth, est))

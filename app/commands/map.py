@@ -84,7 +84,7 @@ def map_command(
                 progress.update(task, advance=1, info=f"{o.tracking.status} fit {o.tracking.fitness:.2f}")
 
             run = run_mapping(dataset, out, settings, fusion, on_frame, write_mesh=not no_mesh)
-    except (SettingsError, DriverError, SlamError, ValueError) as e:
+    except (SettingsError, DriverError, SlamError, ValueError, OSError) as e:
         console.print(f"[red]error:[/red] {escape(str(e))}")
         raise typer.Exit(2) from e
     for p in getattr(dataset, "problems", [])[:20]:
