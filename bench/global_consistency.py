@@ -3,7 +3,8 @@ walls, the pose-graph optimisers side by side, relocalization after a gap, memor
 
     .venv/bin/fusemap simulate loop --seed 3 --scale 0.5 --fps 15 --out bench/results/tmp/loop_s3
     nice -n 10 .venv/bin/python bench/global_consistency.py loop bench/results/tmp/loop_s3
-    nice -n 10 .venv/bin/python bench/global_consistency.py laps bench/results/tmp/loop_s3 --laps 3 --budgets 0 400
+    .venv/bin/fusemap simulate loop --seed 3 --scale 0.5 --fps 15 --speed 1.5 --out bench/results/tmp/loop_fast  # 777 frames a lap
+    nice -n 10 .venv/bin/python bench/global_consistency.py laps bench/results/tmp/loop_fast --laps 3 --budgets 300 0
     nice -n 10 .venv/bin/python bench/global_consistency.py gap bench/results/tmp/lab_s1 --gap 30
     .venv/bin/python bench/global_consistency.py report
 
@@ -303,6 +304,9 @@ def report() -> None:
             lines.append(f"| {'on' if r['loop_closure'] else 'off'} | {r['laps']} | {r['budget_mb']:g} | {r['frames']} | {r['fps']} | {r['lost_frames']} | "
                          f"{r['ate_rmse_m']} | {r['end_to_start_drift_m']} | {r['peak_rss_mb']} | {lc.get('accepted', '-')} | {lc.get('rejected', '-')} |")
         lines.append("")
+        if d.get("note"):
+            lines.append(f"Note: {d['note']}.")
+            lines.append("")
         for r in d["runs"]:
             if "walls" in r:
                 lines.append(f"- walls at the return (laps {r['laps']}, budget {r['budget_mb']:g}): {json.dumps(r['walls'])}")
