@@ -231,14 +231,22 @@ def main() -> int:
             t.start()
         print(f"soak: session {sid}, {args.minutes} min ...", flush=True)
         asyncio.run(client.run())
-        with server.client() as c:  # the last frames drain, then the session ends
-            deadline = time.monotonic() + 300
-            while time.monotonic() < deadline:
-                s = c.get(f"/api/v1/sessions/{sid}").json()
-                if s["state"] not in ("running", "queued"):
-                    break
-                time.sleep(1)
-            ingest = c.get(f"/api/v1/sessions/{sid}/ingest").json()
+        def get(path: str) -> dict:  # a keep-alive connection the busy server closed is retried
+            for _ in range(30):
+                try:
+                    with server.client() as c:
+                        return c.get(path).json()
+                except httpx.TransportError:
+                    time.sleep(1)
+            raise RuntimeError(f"GET {path} kept failing")
+
+        deadline = time.monotonic() + 300  # the last frames drain, then the session ends
+        while time.monotonic() < deadline:
+            s = get(f"/api/v1/sessions/{sid}")
+            if s["state"] not in ("running", "queued"):
+                break
+            time.sleep(1)
+        ingest = get(f"/api/v1/sessions/{sid}/ingest")
         stop.set()
         samples.append({"t_s": time.monotonic() - t_start, "rss_mb": tree_rss_mb(server.proc.pid), "frames": s["frames"],
                         "dropped": s["dropped_frames"], "ticks": s.get("ticks_received"), "imu": s.get("imu_received"),
