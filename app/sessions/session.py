@@ -503,6 +503,8 @@ class Session:
                 state: SessionState) -> None:
         self.store.close()
         if run is not None and result.frames:
+            # the poses the pose graph now gives each frame (loop closures), as MappingPipeline.run does
+            result.outcomes = run.pipeline.corrected(result.outcomes)
             try:
                 write_results(
                     run, result, self.store.folder, source_name=self.info.source,
@@ -512,6 +514,8 @@ class Session:
                            "ticks_received": self.info.ticks_received, "imu_received": self.info.imu_received},
                 )
                 self._write_plots(src)
+                with self._lock:  # from now on the routes read the files (trajectory.tum: the corrected poses)
+                    self._tracks = _Tracks()
             except (SlamError, OSError, ValueError) as e:
                 self._fail(result, f"mapping finished but its results could not be written: {e}")
                 return
