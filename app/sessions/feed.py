@@ -19,6 +19,15 @@ from slam.types import RgbdFrame
 END = object()  # the source has nothing more
 
 
+def drop_oldest(items: deque[Any], kind: type) -> bool:
+    """Remove the oldest item of ``kind`` (a waiting frame) from ``items``, keeping the rest in order."""
+    for i, item in enumerate(items):
+        if isinstance(item, kind):
+            del items[i]
+            return True
+    return False
+
+
 class LiveFeed:
     def __init__(self, events: Iterable[Any], max_frames: int = 2, name: str = "feed") -> None:
         self._events = events
@@ -53,13 +62,9 @@ class LiveFeed:
             if isinstance(e, RgbdFrame):
                 self.frames_in += 1
                 self.last_frame_monotonic = time.monotonic()
-                if self._frames_waiting >= self.max_frames:
-                    for i, item in enumerate(self._items):  # drop the oldest waiting frame
-                        if isinstance(item, RgbdFrame):
-                            del self._items[i]
-                            self._frames_waiting -= 1
-                            self.dropped_frames += 1
-                            break
+                if self._frames_waiting >= self.max_frames and drop_oldest(self._items, RgbdFrame):
+                    self._frames_waiting -= 1
+                    self.dropped_frames += 1
                 self._frames_waiting += 1
             else:
                 self.samples_in += 1

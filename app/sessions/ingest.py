@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from app.sessions.feed import drop_oldest
 from slam.rig import HANDHELD, Rig
 from slam.types import CameraIntrinsics, ImuSample, InputError, PoseStamped, RgbdFrame, WheelTicks
 from slam.wheel_odometry import WheelCalibration
@@ -282,13 +283,9 @@ class IngestChannel:
             if self._closed:
                 return
             if isinstance(item, RawFrame):
-                if self._raw_waiting >= self.max_raw_frames:
-                    for i, it in enumerate(self._items):
-                        if isinstance(it, RawFrame):
-                            del self._items[i]
-                            self._raw_waiting -= 1
-                            self.dropped_frames += 1
-                            break
+                if self._raw_waiting >= self.max_raw_frames and drop_oldest(self._items, RawFrame):
+                    self._raw_waiting -= 1
+                    self.dropped_frames += 1
                 self._raw_waiting += 1
             self._items.append(item)
             self._cond.notify_all()
