@@ -87,6 +87,9 @@ def experiment(
         # recorded images are already scaled, and a quarter-resolution Kinect v2 (128x106)
         # loses tracking even in the furnished lab
         "tracking": {"scale": min(1.0, 0.5 / scale)},
+        # the experiment measures odometry fusion, as the thesis's Table 7.1 does: a pose graph
+        # closing loops would correct the very drift it compares (turn it on with --config)
+        "loop_closure": {"enabled": False},
     }
     if device:
         overrides["device"] = device
