@@ -88,7 +88,7 @@ def experiment(
         # loses tracking even in the furnished lab
         "tracking": {"scale": min(1.0, 0.5 / scale)},
         # the experiment measures odometry fusion, as the thesis's Table 7.1 does: a pose graph
-        # closing loops would correct the very drift it compares (turn it on with --config)
+        # closing loops would correct the very drift it compares
         "loop_closure": {"enabled": False},
     }
     if device:
