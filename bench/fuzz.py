@@ -170,12 +170,17 @@ def write(args, results: dict) -> None:
         "A crash is any exception other than the parser's own error type, a message that is not one clear line "
         f"(empty, several lines, over 600 characters), a returned value failing its checks, or a case slower than {args.slow_s} s.",
         "",
-        "| parser | what | cases | accepted | rejected | crashes | distinct messages | kinds of rejection | slowest case | time |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "A slow case is listed apart from the crashes: on this machine (2 cores, load average 20-30 from other work, "
+        "the fuzzers at nice 19) even a settings file holding `{}` once took 35 s, so a slow case is a starved "
+        "process unless its input is large; each is named below.",
+        "",
+        "| parser | what | cases | accepted | rejected | crashes | slow cases | distinct messages | kinds of rejection | slowest case | time |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, r in results.items():
+        slow = sum(c["count"] for k, c in r["crash_kinds"].items() if k.startswith("slow"))
         lines.append(
-            f"| {name} | {r['what']} | {r['cases']} | {r['accepted']} | {r['rejected']} | {r['crashes']} | "
+            f"| {name} | {r['what']} | {r['cases']} | {r['accepted']} | {r['rejected']} | {r['crashes'] - slow} | {slow} | "
             f"{r['distinct_messages']} | {r['distinct_kinds']} | {r['slowest_case_s']:.3f} s | {r['seconds']:.0f} s"
             f"{' (partial)' if r.get('partial') or r['cases'] < 100_000 else ''} |"
         )
@@ -183,7 +188,7 @@ def write(args, results: dict) -> None:
         lines += ["", f"## {name}: most frequent kinds of rejection", ""]
         lines += [f"- {n} x `{k[:200].replace('`', chr(39))}`" for k, n in r["top_kinds"]] or ["- (none)"]
         if r["crash_kinds"]:
-            lines += ["", "Crashes:", ""]
+            lines += ["", "Crashes and slow cases (first input of each kind):", ""]
             lines += [f"- {k} x{c['count']}: `{c['message'][:200]}` from `{c['input'][:200]}`" for k, c in r["crash_kinds"].items()]
     args.out.write_text("\n".join(lines) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=str) + "\n")

@@ -128,7 +128,7 @@ def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
         try:
             z.extractall(dest)
         except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError, ValueError, zlib.error) as e:
-            raise UploadRefused(f"the zip is damaged: {e}") from None
+            raise UploadRefused(f"the zip is damaged: {str(e)[:200]}") from None
     archive.unlink()
     return dataset_root(dest)
 
