@@ -138,8 +138,10 @@ class LoopClosureConfig(_Section):
     confirm_m: float = Field(0.1, gt=0, description="two matches confirm each other when their corrections differ less than this")
     confirm_deg: float = Field(2.0, gt=0)
     relocalize: bool = Field(True, description="when tracking is lost and no odometry bridges it, match keyframes and resume in the map")
+    # An appliance maps for hours: by default the submaps furthest away go to disk beyond 2 GB of
+    # voxel memory (a ten-minute live lab session grew to 22 GB without a budget, a submap per 3 m).
     memory_budget_mb: float = Field(
-        0.0, ge=0, description="voxel memory kept in RAM (0 = unbounded); the submaps furthest away go to disk beyond it"
+        2048.0, ge=0, description="voxel memory kept in RAM (0 = unbounded); the submaps furthest away go to disk beyond it"
     )
 
 
