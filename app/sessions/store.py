@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import threading
 from pathlib import Path
 from typing import IO
 
@@ -44,6 +45,7 @@ class SessionStore:
     def __init__(self, folder: Path) -> None:
         self.folder = folder
         self._files: dict[str, IO[str]] = {}
+        self._lock = threading.Lock()
 
     @property
     def input_dir(self) -> Path:
@@ -54,9 +56,12 @@ class SessionStore:
         self.save_info(info)
 
     def save_info(self, info: SessionInfo) -> None:
-        tmp = self.folder / "session.json.tmp"
-        tmp.write_text(json.dumps(info.as_dict(), indent=2))
-        os.replace(tmp, self.folder / "session.json")
+        """Atomically (several threads save a session: the worker, a stop, the manager)."""
+        text = json.dumps(info.as_dict(), indent=2)
+        with self._lock:
+            tmp = self.folder / f"session.json.{threading.get_ident()}.tmp"
+            tmp.write_text(text)
+            os.replace(tmp, self.folder / "session.json")
 
     def load_info(self) -> SessionInfo:
         return SessionInfo.from_dict(json.loads((self.folder / "session.json").read_text()))

@@ -48,7 +48,9 @@ def _drawn_fraction(img: np.ndarray) -> float:
 
 def test_viewer_canvas_is_drawn_and_follows_the_map(tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-    from conftest import dataset
+    import importlib.util, pathlib, sys
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+    from shared_data import dataset
     from web.viewer import LiveViewer
 
     run = map_desk(dataset("tum_fr1_desk_9"))

@@ -14,7 +14,9 @@ from web.viewer import LAYERS, LiveViewer, NullSessionView, NullViewer, SessionV
 
 @pytest.fixture(scope="module")
 def desk():
-    from conftest import dataset
+    import importlib.util, pathlib, sys
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+    from shared_data import dataset
 
     return map_desk(dataset("tum_fr1_desk_9"))
 
