@@ -115,6 +115,7 @@ class Session:
         self._recorder: Any = None
         self._recorder_pending = False
         self._drive: tuple[float, float, float | None] = (0.0, 0.0, None)
+        self._fatal: str | None = None  # why the session must end failed (a full disk)
         self.ray_address: str | None = None  # recordings run as Ray tasks on this cluster (FUSEMAP_RAY_ADDRESS)
         self.finished = threading.Event()
 
@@ -464,8 +465,11 @@ class Session:
             elif what == "pose":
                 rec.write_pose(item, "/external/pose")
         except OSError as e:
+            # a full disk: stop the session cleanly (what was written stays readable) and say why
             log.error("session %s: recording stopped: %s", self.info.id, e)
             self._recorder = None
+            self._fatal = f"the recording could not be written ({e.strerror or e}; is the disk full?); the session stopped with what it had"
+            self._stop.set()
 
     def _observe_start(self, run: Run, src: SessionSource) -> None:
         self._recorder = None
@@ -519,6 +523,9 @@ class Session:
             except (SlamError, OSError, ValueError) as e:
                 self._fail(result, f"mapping finished but its results could not be written: {e}")
                 return
+        if self._fatal:
+            self._set(state=SessionState.failed, error=self._fatal, finished_at=now_iso())
+            return
         self._set(state=state, finished_at=now_iso(), progress=1.0 if state == SessionState.done and self.info.progress is not None else self.info.progress)
         log.info("session %s %s after %d frames", self.info.id, state.value, result.frames)
 
