@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import heapq
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -258,13 +257,4 @@ def open_session_source(spec: str, data_dir: Path, drive: bool = False, ingest_c
             "serial:///dev/tty..., or the path of a recorded folder or log on the server (or upload it)"
         )
     return open_recording(path)
-
-
-def wait_until(pred: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
