@@ -200,6 +200,22 @@ def camera_from_json(d: dict) -> CameraAnnouncement:
     return CameraAnnouncement(K, float(scale), rig)
 
 
+def _check_encoded_size(key: str, encoding: str, data: bytes, K: CameraIntrinsics) -> None:
+    """The size an encoded image's own header states, read before decoding: a small message can
+    claim a huge image (a decompression bomb), which is refused without allocating it."""
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data), formats=["PNG" if encoding == "png" else "JPEG"]) as im:
+            w, h = im.size
+    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError, SyntaxError) as e:
+        raise IngestError(f"{key} image is not a readable {encoding.upper()} ({_shown(str(e))}); send the encoded file's bytes") from None
+    if (w, h) != (K.width, K.height):
+        raise IngestError(f"{key} {encoding.upper()} holds a {w}x{h} image but the camera is {K.width}x{K.height}")
+
+
 def decode_frame(raw: RawFrame, camera: CameraAnnouncement) -> RgbdFrame:
     """The images of a frame message (on the reader thread: decoding is CPU work)."""
     import cv2
@@ -209,6 +225,9 @@ def decode_frame(raw: RawFrame, camera: CameraAnnouncement) -> RgbdFrame:
     for key, part in (("depth", d), ("colour", c)):
         if (part["width"], part["height"]) != (K.width, K.height):
             raise IngestError(f"{key} image is {part['width']}x{part['height']} but the camera is {K.width}x{K.height}")
+    for key, part, data in (("depth", d, raw.depth), ("colour", c, raw.colour)):
+        if part["encoding"] in ("png", "jpeg"):
+            _check_encoded_size(key, part["encoding"], data, K)
     if d["encoding"] == "png":
         depth = cv2.imdecode(np.frombuffer(raw.depth, np.uint8), cv2.IMREAD_UNCHANGED)
         if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:

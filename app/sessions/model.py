@@ -50,6 +50,12 @@ class SessionLimit(SessionError):
     status = 429
 
 
+class SessionStorageFull(SessionError):
+    """A result could not be written to the data folder (the disk is full)."""
+
+    status = 507
+
+
 def now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 

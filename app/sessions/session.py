@@ -8,6 +8,7 @@ worker a request (a mesh, a change of the fusion settings) that it answers betwe
 from __future__ import annotations
 
 import logging
+import shutil
 import socket
 import threading
 import time
@@ -26,7 +27,9 @@ from app.runs import Run, build_run
 from app.sessions import fusion_control
 from app.sessions.events import EventBus
 from app.sessions.feed import END, LiveFeed
-from app.sessions.model import SessionConflict, SessionError, SessionInfo, SessionKind, SessionNotFound, SessionState, now_iso
+from app.sessions.model import (
+    SessionConflict, SessionError, SessionInfo, SessionKind, SessionNotFound, SessionState, SessionStorageFull, now_iso,
+)
 from app.sessions.sources import SessionSource
 from app.sessions.store import SessionStore
 from app.settings import FusemapSettings, SettingsError, load_settings
@@ -571,9 +574,17 @@ class Session:
                 raise SessionNotFound(f"session {self.info.id}'s map has no surface seen often enough to mesh yet; ask again")
             path = self.store.folder / "mesh_live.ply"
             tmp = self.store.folder / "mesh_live.tmp.ply"
-            if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):  # False when the disk is full
+            try:
+                written = o3d.t.io.write_triangle_mesh(str(tmp), mesh)  # False when the disk is full
+            except OSError:
+                written = False
+            if not written:
                 tmp.unlink(missing_ok=True)
-                raise OSError(f"could not write {path} (is the disk full?)")
+                free = shutil.disk_usage(self.store.folder).free / 1e6
+                raise SessionStorageFull(
+                    f"session {self.info.id}'s mesh could not be written to {self.store.folder} ({free:.0f} MB free; "
+                    "is the disk full?); free space in the data folder and ask again"
+                )
             tmp.replace(path)
             self.mesh_cache["live"] = (self._integrated_frames, path)
             return path

@@ -1,6 +1,7 @@
 """The disk fills during a live session (a file-size limit on the running service, prlimit
 --fsize: every write past it fails with EFBIG like ENOSPC on a full disk): the recording stops with
-a logged error and keeps what it had, and when the session ends its mesh cannot be written, so the
+a logged error and keeps what it had, a live mesh that does not fit is a 507 (the session goes
+on), and when the session ends its mesh cannot be written, so the
 session fails with one clear line, keeps no partial mesh, and its trajectory is still served."""
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from service_server import Server, wait_state  # noqa: E402
 from drivers.logs.reader import open_log  # noqa: E402
 
 
-def limit_file_size(pid: int, nbytes: int) -> None:
+def limit_file_size(pid: int, nbytes: int | str) -> None:
     subprocess.run(["prlimit", "--pid", str(pid), f"--fsize={nbytes}"], check=True)
 
 
@@ -40,6 +41,13 @@ def test_disk_full_mid_session_fails_cleanly_and_keeps_what_was_written(tmp_path
             folder = next((tmp_path / "data").rglob(f"{sid}/session.json")).parent
             rec = folder / "recording.mcap"
             wait_for(lambda: rec.is_file() and rec.stat().st_size >= 1_000_000)  # its first chunk is on disk
+            # a live mesh that does not fit: 507 with one line and no partial file
+            limit_file_size(server.proc.pid, 4_000)
+            r = c.get(f"/api/v1/sessions/{sid}/mesh")
+            limit_file_size(server.proc.pid, "unlimited")
+            assert r.status_code == 507, r.text
+            assert "disk full" in r.json()["detail"] and "\n" not in r.json()["detail"]
+            assert not (folder / "mesh_live.tmp.ply").exists()
             limit_file_size(server.proc.pid, rec.stat().st_size + 200_000)  # the next chunk does not fit
             wait_for(lambda: "recording stopped" in server.log.read_text())
             assert "File too large" in server.log.read_text()

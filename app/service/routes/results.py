@@ -99,6 +99,7 @@ MESH_MEDIA = {"ply": "application/octet-stream", "obj": "text/plain", "glb": "mo
 
 @router.get("/sessions/{session_id}/mesh", response_class=FileResponse,
             responses={**AUTH, **NOT_FOUND, 503: {"model": Problem, "description": "busy; ask again"},
+                       507: {"model": Problem, "description": "the data folder is full; free space and ask again"},
                        200: {"content": {"application/octet-stream": {}, "model/gltf-binary": {}, "text/plain": {}}}})
 async def mesh(session_id: str, manager: Manager, format: Literal["ply", "obj", "glb"] = Query("ply")) -> FileResponse:
     s = manager.get(session_id)
@@ -109,6 +110,7 @@ async def mesh(session_id: str, manager: Manager, format: Literal["ply", "obj", 
 
 @router.get("/sessions/{session_id}/pointcloud", response_class=FileResponse,
             responses={**AUTH, **NOT_FOUND, 503: {"model": Problem, "description": "busy; ask again"},
+                       507: {"model": Problem, "description": "the data folder is full; free space and ask again"},
                        200: {"content": {"application/octet-stream": {}}}})
 async def pointcloud(session_id: str, manager: Manager) -> FileResponse:
     s = manager.get(session_id)
