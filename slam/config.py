@@ -64,6 +64,11 @@ class TrackingConfig(_Section):
     feature_ransac_px: float = Field(2.0, gt=0, description="PnP RANSAC inlier reprojection error (pixels, full resolution)")
     feature_min_inliers: int = Field(20, ge=6, description="fewer PnP inliers than this and the feature term is skipped")
     feature_weight: float = Field(1.0, gt=0, description="scale of the feature term's information against the dense term's")
+    feature_history: int = Field(
+        2, ge=1, le=8,
+        description="the ORB feature term matches the frame against the last this many integrated frames at their poses, "
+        "one PnP over all (1 = the previous frame only; the flow matcher always uses the previous frame)",
+    )
 
     @field_validator("iterations")
     @classmethod
@@ -118,7 +123,9 @@ class LoopClosureConfig(_Section):
     keyframe_frames: int = Field(20, ge=1, description="... or this many frames")
     keyframe_overlap: float = Field(0.6, ge=0, le=1, description="... or when less than this share of the last keyframe's points is in view")
     submap_keyframes: int = Field(10, ge=2, description="keyframes per submap (one voxel-block grid each), at least")
-    submap_distance_m: float = Field(3.0, ge=0, description="camera travel per submap, at least")
+    submap_distance_m: float = Field(
+        3.0, ge=0, description="a new submap once the camera is this far (straight line) from where the active one began"
+    )
     submap_block_count: int = Field(2000, ge=100, description="initial voxel-block capacity of each submap (it grows beyond it)")
     seed_frames: int = Field(6, ge=1, description="recent frames integrated into a new submap so tracking has a model at once")
     min_separation_frames: int = Field(150, ge=1, description="loop candidates are at least this many frames older")

@@ -132,6 +132,27 @@ class FeatureOdometry:
             return None
         return self._pnp(X, x, K)
 
+    def pose_against(
+        self, refs: "list[tuple[FeatureFrame, npt.NDArray[np.float64]]]", cur: FeatureFrame, K: CameraIntrinsics,
+    ) -> "FeatureEstimate | None":
+        """Pose of ``cur`` in the world from its matches to several references at their world poses
+        (the last few integrated frames): one PnP over all their points, put in world coordinates."""
+        Xs, xs = [], []
+        for ref, T_world_ref in refs:
+            if len(ref) < self.min_inliers or len(cur) < self.min_inliers:
+                continue
+            idx = np.flatnonzero(np.isfinite(ref.points[:, 2]))
+            if len(idx) < self.min_inliers:
+                continue
+            matches = self._matcher.match(ref.descriptors[idx], cur.descriptors)
+            qi = idx[np.array([m.queryIdx for m in matches], dtype=int)]
+            ti = np.array([m.trainIdx for m in matches], dtype=int)
+            Xs.append(ref.points[qi] @ T_world_ref[:3, :3].T + T_world_ref[:3, 3])
+            xs.append(cur.pixels[ti])
+        if not Xs or sum(len(x) for x in xs) < self.min_inliers:
+            return None
+        return self._pnp(np.ascontiguousarray(np.vstack(Xs)), np.ascontiguousarray(np.vstack(xs)), K)
+
     def _pnp(self, X: npt.NDArray[np.float64], x: npt.NDArray[np.float64], K: CameraIntrinsics) -> "FeatureEstimate | None":
         """Pose of the camera seeing pixels ``x`` in the frame of points ``X`` (RANSAC, then LM on the inliers)."""
         Km = K.matrix

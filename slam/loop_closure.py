@@ -3,7 +3,8 @@
 Per integrated frame (``LoopCloser.after_integration``):
   1. remember the frame's pose relative to the newest keyframe (so its pose can be corrected later);
   2. if it is a keyframe: describe it, add it to the pose graph with an odometry edge from the last one;
-  3. every ``submap_keyframes`` keyframes: start a new submap, seeded with the last few frames;
+  3. after ``submap_keyframes`` keyframes, once the camera is ``submap_distance_m`` from where the
+     active submap began: start a new submap, seeded with the last few frames;
   4. look for a loop: older keyframes near the current estimate, most similar first, verified
      geometrically (``slam.place_recognition``);
   5. on a match: add the loop edge, optimise the graph robustly, keep the result only if the
@@ -167,8 +168,11 @@ class LoopCloser:
         closed = None
         if self._break_odometry or self.selector.is_keyframe(last, T, self._since_kf, depth_m, frame.intrinsics):
             in_active = [k for k in self.keyframes if k.submap_id == self.map.active.id]
+            # a new submap once the camera is away from where the active one began (in a straight
+            # line: a camera turning in one room keeps one bounded grid however long it runs)
             full = (len(in_active) >= self.cfg.submap_keyframes
-                    and self._travelled - in_active[0].travelled_m >= self.cfg.submap_distance_m) if in_active else False
+                    and float(np.linalg.norm(T[:3, 3] - in_active[0].T_odom_camera[:3, 3])) >= self.cfg.submap_distance_m
+                    ) if in_active else False
             if self.keyframes and (full or self._reloc is not None):
                 # a new submap anchored at this keyframe, seeded with the last frames so that
                 # tracking has a model at once

@@ -16,6 +16,7 @@ image-plane motion; the reported pose is the information-weighted combination of
 from __future__ import annotations
 
 import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -110,6 +111,7 @@ class FrameToModelTracker:
         depth_sigma_m: float = 0.01,
         features: FeatureOdometry | None = None,
         feature_weight: float = 1.0,
+        feature_history: int = 1,
     ) -> None:
         if method not in _METHODS:
             raise InputError(f"unknown tracking method {method!r}; choose one of {', '.join(_METHODS)}")
@@ -129,6 +131,10 @@ class FrameToModelTracker:
         self.features = features
         self.feature_weight = feature_weight
         self._reference: tuple[FeatureFrame, npt.NDArray[np.float64]] | None = None
+        # the last integrated frames' keypoints at their poses (the newest is ``_reference``): the
+        # feature term matches against all of them, so a frame is tied to more than its predecessor
+        self.feature_history = max(1, int(feature_history))
+        self._history: deque[tuple[FeatureFrame, npt.NDArray[np.float64]]] = deque(maxlen=self.feature_history)
         self._pending: FeatureFrame | None = None
         self.last_feature_estimate: FeatureEstimate | None = None
         self._worker: ThreadPoolExecutor | None = None  # the feature term runs beside the dense one
@@ -151,6 +157,7 @@ class FrameToModelTracker:
             FeatureOdometry(cfg.feature_count, cfg.feature_ransac_px, min_inliers=cfg.feature_min_inliers,
                             depth_max_m=cfg.depth_max_m, matcher=cfg.feature_matcher) if cfg.features else None,
             cfg.feature_weight,
+            cfg.feature_history,
         )
 
     def extract_features(self, frame: RgbdFrame) -> FeatureFrame | None:
@@ -191,6 +198,17 @@ class FrameToModelTracker:
         ref, T_world_ref = self._reference
         if self._worker is None:
             self._worker = ThreadPoolExecutor(1, thread_name_prefix="features")
+        if len(self._history) > 1 and self.features.matcher == "orb":
+            refs = list(self._history)
+            features, K = self.features, frame.intrinsics
+
+            def against_history() -> FeatureEstimate | None:
+                est = features.pose_against(refs, cur, K)
+                if est is None:
+                    return None  # the world pose, expressed in the newest reference as the single-reference term
+                return FeatureEstimate(np.linalg.inv(T_world_ref) @ est.T_ref_cur, est.information, est.inliers, est.matches, est.rms_px)
+
+            return self._worker.submit(against_history)
         return self._worker.submit(
             self.features.relative_pose, ref, cur, frame.intrinsics, np.linalg.inv(T_world_ref) @ T_guess
         )
@@ -204,6 +222,10 @@ class FrameToModelTracker:
             return
         f = self._extract(frame) if frame is not None else self._pending
         self._reference = None if f is None else (f, np.asarray(T_world_camera, dtype=np.float64).copy())
+        if self._reference is None:
+            self._history.clear()
+        else:
+            self._history.append(self._reference)
 
     def track(
         self,
