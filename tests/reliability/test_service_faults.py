@@ -1,5 +1,6 @@
 """Faults at the service's edges, on a real ``fusemap serve``: an oversize WebSocket message is
-refused (1009) and the session goes on; a client gone mid-upload leaves no partial file and frees
+refused (1009) and the session goes on; a client cut off in the middle of a WebSocket frame
+leaves the session as it was; a client gone mid-upload leaves no partial file and frees
 its upload slot; too many uploads at once get 503 with Retry-After; too many sessions get 429."""
 
 from __future__ import annotations
@@ -91,6 +92,54 @@ def test_an_oversize_websocket_message_is_refused_and_the_session_goes_on(server
             s = c.get(f"/api/v1/sessions/{sid}").json()
             assert s["state"] == "running", s
             assert wait_for(lambda: c.get(f"/api/v1/sessions/{sid}/ingest").json()["received"]["ticks"] == 2)
+    finally:
+        with server.client() as c:
+            c.post(f"/api/v1/sessions/{sid}/stop")
+
+
+def half_websocket_frame(server: Server, path: str, claimed: int, sent: int) -> None:
+    """A raw WebSocket client: the opening handshake, then one masked binary frame whose header
+    claims ``claimed`` payload bytes of which ``sent`` are written before the TCP connection is cut."""
+    import base64
+    import os
+    import struct
+
+    s = socket.create_connection(("127.0.0.1", server.port), timeout=30)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    answer = b""
+    while b"\r\n\r\n" not in answer:
+        answer += s.recv(4096)
+    assert answer.startswith(b"HTTP/1.1 101"), answer[:80]
+    mask = os.urandom(4)
+    body = b"FMF1" + b"\0" * (sent - 4)
+    s.sendall(bytes([0x82, 0x80 | 127]) + struct.pack(">Q", claimed) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(body)))
+    s.close()  # gone mid-frame
+
+
+def test_a_client_gone_mid_websocket_frame_leaves_the_session_unaffected(server) -> None:
+    from websockets.sync.client import connect
+
+    with server.client() as c:
+        sid = c.post("/api/v1/sessions", json={"source": "ingest"}).json()["id"]
+    path = f"/api/v1/sessions/{sid}/ingest?token={TOKEN}"
+    url = server.url.replace("http", "ws") + path
+    try:
+        with connect(url, open_timeout=30) as ws:
+            ws.send(json.dumps({"type": "camera", "width": 8, "height": 6, "fx": 10, "fy": 10, "cx": 4, "cy": 3}))
+            ws.send(json.dumps({"type": "ticks", "stamp_ns": 1, "left": 0, "right": 0}))
+            time.sleep(0.5)
+        half_websocket_frame(server, path, claimed=500_000, sent=100_000)
+        with connect(url, open_timeout=30) as ws:  # the client comes back; what it sent before is kept
+            ws.send(json.dumps({"type": "ticks", "stamp_ns": 2, "left": 1, "right": 1}))
+            time.sleep(1.0)
+        with server.client() as c:
+            assert wait_for(lambda: c.get(f"/api/v1/sessions/{sid}/ingest").json()["received"]["ticks"] == 2)
+            got = c.get(f"/api/v1/sessions/{sid}/ingest").json()["received"]
+            assert got["frames"] == 0, got  # the cut frame was never taken as one
+            s = c.get(f"/api/v1/sessions/{sid}").json()
+            assert s["state"] == "running" and not s["error"], s
     finally:
         with server.client() as c:
             c.post(f"/api/v1/sessions/{sid}/stop")
