@@ -72,6 +72,8 @@ IP, ITH, IV, IW, IS, IK, IBG = (
 
 UNTAGGED = -2  # keyframe id of a clone made without one (its part of the map is not anchored)
 EMPTY = -1  # keyframe id of a clone slot that holds no clone yet
+_NO_NOISE = np.zeros(9)  # the noises of ``FusionFilter._wheel_increment`` at their mean
+_NO_NOISE.flags.writeable = False
 
 
 def clone_slice(j: int) -> slice:
@@ -434,6 +436,41 @@ class FusionFilter:
         t_b = np.array([ds * math.cos(h), ds * math.sin(h) + n[5], n[6]])
         return np.concatenate([t_b, phi])
 
+    def _wheel_jacobians(
+        self, s: float, k: float, dl: float, dr: float, with_gyro: bool, dt: float, wgt: float,
+        f0: npt.NDArray[np.float64],
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Jacobians of ``_wheel_increment`` at zero noise, w.r.t. s (6,), k (6,), bg (6, 3) and the
+        noises n (6, 9); ``f0`` is the increment itself.
+
+        With ds = s (dl + dr) / 2, dphi_w = s (dr - dl) / (k b), phi_z = wgt g_z' + u dphi_w (u = 1 - wgt
+        with the gyro, 1 without) and h = phi_z / 2: t_b = (ds cos h, ds sin h + n_lat, n_vert), so a
+        change (d ds, d phi_z) moves t_b by (cos h d ds - t_y d phi_z / 2, sin h d ds + t_x d phi_z / 2, 0)."""
+        tx, ty = f0[0], f0[1]
+        h = 0.5 * f0[5]
+        ch, sh = math.cos(h), math.sin(h)
+        u = 1.0 - wgt if with_gyro else 1.0
+        kb = k * self.b
+
+        def column(d_ds: float, d_phiz: float) -> npt.NDArray[np.float64]:
+            return np.array([ch * d_ds - 0.5 * ty * d_phiz, sh * d_ds + 0.5 * tx * d_phiz, 0.0, 0.0, 0.0, d_phiz])
+
+        Js = column(0.5 * (dl + dr), u * (dr - dl) / kb)
+        Jk = column(0.0, -u * s * (dr - dl) / (kb * k))
+        Jbg = np.zeros((6, 3))
+        Jn = np.zeros((6, 9))
+        Jn[:, 0] = column(0.5 * s, -u * s / kb)
+        Jn[:, 1] = column(0.5 * s, u * s / kb)
+        if with_gyro:
+            Jbg[3, 0] = Jbg[4, 1] = -dt
+            Jbg[:, 2] = column(0.0, -wgt * dt)
+            Jn[3, 2] = Jn[4, 3] = 1.0
+            Jn[:, 4] = column(0.0, wgt)
+        else:
+            Jn[3, 7] = Jn[4, 8] = 1.0
+        Jn[1, 5] = Jn[2, 6] = 1.0
+        return Js, Jk, Jbg, Jn
+
     def predict_wheels(
         self, t1_ns: int, dl_m: float, dr_m: float, gyro_rad: npt.NDArray[np.float64] | None = None
     ) -> UpdateReport | None:
@@ -449,22 +486,8 @@ class FusionFilter:
         var_wyaw = var_wheel / self.b**2  # (var_left + var_right) / b^2 through (dr - dl) / b
         var_gyro = c.gyro_noise_rad_s_sqrt_hz**2 * dt
         wgt = var_wyaw / (var_wyaw + var_gyro) if gyro_rad is not None else 0.0
-        n0 = np.zeros(9)
-        f0 = self._wheel_increment(x.s, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0)
-        # numerical Jacobians of the increment w.r.t. (s, k, bg) and the noises
-        eps = 1e-7
-        Js = (self._wheel_increment(x.s + eps, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
-        Jk = (self._wheel_increment(x.s, x.k + eps, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
-        Jbg = np.zeros((6, 3))
-        for i in range(3):
-            e = np.zeros(3)
-            e[i] = eps
-            Jbg[:, i] = (self._wheel_increment(x.s, x.k, x.bg + e, dl_m, dr_m, gyro_rad, dt, wgt, n0) - f0) / eps
-        Jn = np.zeros((6, 9))
-        for i in range(9):
-            e = np.zeros(9)
-            e[i] = eps
-            Jn[:, i] = (self._wheel_increment(x.s, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, e) - f0) / eps
+        f0 = self._wheel_increment(x.s, x.k, x.bg, dl_m, dr_m, gyro_rad, dt, wgt, _NO_NOISE)
+        Js, Jk, Jbg, Jn = self._wheel_jacobians(x.s, x.k, dl_m, dr_m, gyro_rad is not None, dt, wgt, f0)
         qn = np.array(
             [
                 c.wheel_noise_per_sqrt_m**2 * (abs(dl_m) + 1e-6),

@@ -482,3 +482,38 @@ def test_a_keyframe_refiltered_after_late_ticks_keeps_the_pose_it_was_integrated
         T_gt = _T_world_base(X[i]) @ T_BC
         T = T_gt @ make_T(so3_exp(rng.normal(0, 0.0005, 3)), rng.normal(0, 0.001, 3))
         returned = prior.correct(TrackingResult(stamp, T, guess, 0.9, 0.01, INFO, "ok" if i else "first"))
+
+
+def _numerical_wheel_jacobians(f, s, k, bg, dl, dr, gyro, dt, wgt, eps=1e-6):
+    """Central differences of the wheel increment w.r.t. s, k, bg and the nine noises."""
+    def inc(s_, k_, bg_, n_):
+        return f._wheel_increment(s_, k_, bg_, dl, dr, gyro, dt, wgt, n_)
+
+    n0 = np.zeros(9)
+    Js = (inc(s + eps, k, bg, n0) - inc(s - eps, k, bg, n0)) / (2 * eps)
+    Jk = (inc(s, k + eps, bg, n0) - inc(s, k - eps, bg, n0)) / (2 * eps)
+    E3, E9 = np.eye(3) * eps, np.eye(9) * eps
+    Jbg = np.column_stack([(inc(s, k, bg + E3[i], n0) - inc(s, k, bg - E3[i], n0)) / (2 * eps) for i in range(3)])
+    Jn = np.column_stack([(inc(s, k, bg, E9[i]) - inc(s, k, bg, -E9[i])) / (2 * eps) for i in range(9)])
+    return Js, Jk, Jbg, Jn
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    s=st.floats(0.9, 1.1), k=st.floats(0.9, 1.1), dl=st.floats(-0.02, 0.02), dr=st.floats(-0.02, 0.02),
+    bg=st.tuples(*[st.floats(-0.02, 0.02)] * 3), gyro=st.one_of(st.none(), st.tuples(*[st.floats(-0.05, 0.05)] * 3)),
+    dt=st.floats(0.002, 0.05),
+)
+def test_analytic_wheel_jacobians_match_central_differences(s, k, dl, dr, bg, gyro, dt):
+    """The wheel step's Jacobians w.r.t. scale, track, gyro bias and the noises, written out, agree
+    with central differences of the increment (step 1e-6, error of order 1e-12) to 1e-8 absolute plus
+    1e-6 of the entry; the increment is at most a few centimetres and radians, its Jacobians O(1)."""
+    f = FusionFilter(np.eye(4), 0, 0.4)
+    bg = np.array(bg)
+    g = None if gyro is None else np.array(gyro)
+    wgt = 0.0 if g is None else 0.7
+    f0 = f._wheel_increment(s, k, bg, dl, dr, g, dt, wgt, np.zeros(9))
+    analytic = f._wheel_jacobians(s, k, dl, dr, g is not None, dt, wgt, f0)
+    numerical = _numerical_wheel_jacobians(f, s, k, bg, dl, dr, g, dt, wgt)
+    for name, a, n in zip(("s", "k", "bg", "noise"), analytic, numerical):
+        assert np.allclose(a, n, rtol=1e-6, atol=1e-8), (name, a, n)
