@@ -11,6 +11,7 @@ External data (wheel ticks, IMU, poses) reaches the prior in time order between 
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -251,12 +252,18 @@ class MappingPipeline:
     ) -> PipelineResult:
         """Map a recorded sequence; external samples are delivered in time order before each frame."""
         events = _merge_by_time(wheel_ticks, imu, poses)
+        # a prior with ``lookahead_samples`` also gets the first wheel and IMU sample after each frame
+        # before it, which a recording knows: it interpolates to the frame instead of re-filtering later
+        after = [[e[0] for e in events if e[1] == i] for i in (0, 1)]
         result = PipelineResult()
         self.last_result = result  # what was mapped so far, if a frame raises
         t0 = time.perf_counter()
         k = 0
         for frame, prepared in self._prepared_ahead(frames):  # step 1, a frame ahead
-            while k < len(events) and events[k][0] <= frame.stamp_ns:
+            until = frame.stamp_ns
+            if getattr(self.prior, "lookahead_samples", False):
+                until = max([until, *(st[j] for st in after if (j := bisect.bisect_right(st, frame.stamp_ns)) < len(st))])
+            while k < len(events) and events[k][0] <= until:
                 self._deliver(events[k][2])
                 k += 1
             try:

@@ -15,6 +15,13 @@ keeps a checkpoint of the filter after each of the last ``history_frames`` frame
 frame's visual measurement, rolls back to the newest checkpoint before the late sample and
 replays. Poses already returned (integrated into the map) are not changed; only the
 current estimate benefits. Samples older than the history are dropped and counted.
+
+A recording knows the samples after a frame as well: :class:`FusedPrior` says so
+(``lookahead_samples``), and ``MappingPipeline.run`` hands it the first wheel and IMU sample
+after each frame before the frame, so the filter interpolates the travel to the frame's time
+instead of extrapolating it and re-filtering the frame when the next sample arrives. A live
+source delivers what it has, and a late sample takes the re-filtering path. The stats say
+how many frames were re-filtered (``refiltered_frames``, in ``replays`` roll-backs).
 """
 
 from __future__ import annotations
@@ -79,6 +86,9 @@ class FusedPrior:
     """The fusion filter behind the ``MotionPrior`` protocol."""
 
     name = "fused"
+    # the first wheel and IMU sample after a frame are wanted before it where the source has them
+    # (``MappingPipeline.run``): the filter interpolates to the frame instead of extrapolating
+    lookahead_samples = True
 
     def __init__(
         self,
@@ -137,6 +147,8 @@ class FusedPrior:
         self._T_reference: npt.NDArray[np.float64] | None = None
         self._ground_height_m: float | None = None  # base height at the start, for the flat-floor constraint
         self.dropped_late = 0
+        self.refiltered_frames = 0  # frames filtered again after late data or an extrapolated gap
+        self.replays = 0  # roll-backs to a checkpoint that re-filtered them
         self.scale_history: list[tuple[int, float, float, float]] = []  # (stamp, s, k, bg_z)
         self._keyframe_count = 0
 
@@ -252,6 +264,8 @@ class FusedPrior:
         if base is None:
             return
         self.filter.restore(records[base].state_after)  # type: ignore[arg-type]
+        self.replays += 1
+        self.refiltered_frames += len(records) - base - 1
         for rec in records[base + 1 :]:
             self._advance(rec.stamp_ns)
             if rec.delta is not None and rec.information is not None:
@@ -362,7 +376,8 @@ class FusedPrior:
                 # how far the map's frame is from the estimate now (``FusionFilter.T_map_camera``)
                 map_offset_m=float(np.linalg.norm(self.filter.x.T_world_map[:3, 3])),
             )
-        d.update(late_samples=self.sync.late_count, dropped_late=self.dropped_late)
+        d.update(late_samples=self.sync.late_count, dropped_late=self.dropped_late,
+                 refiltered_frames=self.refiltered_frames, replays=self.replays)
         return d
 
 
