@@ -235,6 +235,28 @@ class FilterState:
         )
 
 
+@dataclass(frozen=True)
+class _Constants:
+    """Measurement covariances fixed by a configuration, built once per configuration instead of at
+    every update (read-only arrays)."""
+
+    cfg: FusionConfig
+    visual_floor: npt.NDArray[np.float64]  # (6, 6) model-error floor of a visual pose, camera frame
+    ground: npt.NDArray[np.float64]  # (3, 3) flat floor: height, two tilts
+
+    @classmethod
+    def of(cls, c: FusionConfig) -> "_Constants":
+        floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
+        ground = np.diag([c.ground_height_sigma_m**2, c.ground_tilt_sigma_rad**2, c.ground_tilt_sigma_rad**2])
+        for a in (floor, ground):
+            a.flags.writeable = False
+        return cls(c, floor, ground)
+
+
+_G_WORLD = np.array([0.0, 0.0, GRAVITY])  # gravity's reaction (the specific force at rest) in the world
+_G_WORLD.flags.writeable = False
+
+
 class FusionFilter:
     """The error-state EKF. Geometry: ``T_base_camera`` and ``T_base_imu`` are fixed mounts."""
 
@@ -279,6 +301,14 @@ class FusionFilter:
         self._clone(0)
 
     # -- views -----------------------------------------------------------------------------
+    @property
+    def _const(self) -> _Constants:
+        """The configuration's constants; rebuilt when the configuration is another (``with_config``)."""
+        k = self.__dict__.get("_constants")
+        if k is None or k.cfg is not self.cfg:
+            k = self.__dict__["_constants"] = _Constants.of(self.cfg)
+        return k
+
     @property
     def P(self) -> npt.NDArray[np.float64]:
         return self.x.P
@@ -638,7 +668,7 @@ class FusionFilter:
             H[:, clone_slice(int(j))] = -wts[j] * _rigid_jacobian(R_wc, T_meas[:3, 3] - x.pcs[j])
         y = U.T @ r0
         Hp = U.T @ H
-        floor = np.diag([c.visual_floor_m**2] * 3 + [c.visual_floor_rad**2] * 3)
+        floor = self._const.visual_floor
         share = vals[keep] / max(vals.max(), 1e-300)
         weak = np.maximum(1.0, c.visual_weak_share / np.maximum(share, 1e-12))
         Rm = np.diag(c.visual_inflation / vals[keep]) + (weak[:, None] * (U.T @ floor @ U) * weak[None, :])
@@ -718,7 +748,7 @@ class FusionFilter:
         if abs(np.linalg.norm(a) - GRAVITY) > c.accel_norm_gate_m_s2:
             return UpdateReport(False, reason="accelerating: |a| far from g")
         R_wi = self.x.R @ self.T_base_imu[:3, :3]
-        g_w = np.array([0.0, 0.0, GRAVITY])
+        g_w = _G_WORLD
         h = R_wi.T @ g_w
         H = np.zeros((3, self.n))
         H[:, ITH] = R_wi.T @ skew(g_w)
@@ -733,7 +763,7 @@ class FusionFilter:
         H = np.zeros((3, self.n))
         H[0, 2] = 1.0
         H[1:3, ITH] = -skew(z_hat)[0:2]
-        C = np.diag([c.ground_height_sigma_m**2, c.ground_tilt_sigma_rad**2, c.ground_tilt_sigma_rad**2])
+        C = self._const.ground
         return self._update(r, H, C, c.gate_probability)[0]
 
     def with_config(self, **changes: float) -> "FusionFilter":

@@ -517,3 +517,25 @@ def test_analytic_wheel_jacobians_match_central_differences(s, k, dl, dr, bg, gy
     numerical = _numerical_wheel_jacobians(f, s, k, bg, dl, dr, g, dt, wgt)
     for name, a, n in zip(("s", "k", "bg", "noise"), analytic, numerical):
         assert np.allclose(a, n, rtol=1e-6, atol=1e-8), (name, a, n)
+
+
+def test_a_filter_with_changed_settings_uses_their_covariances_not_the_cached_ones():
+    """The measurement covariances a configuration fixes are built once per configuration; a filter
+    given other settings after it was used (``with_config``, as the service's live settings do) must
+    update like one built with them from the start."""
+    from slam.fusion import FusionConfig
+
+    used = FusionFilter(np.eye(4), 0, 0.5, T_BC)
+    used.update_ground(0.0)  # builds the constants of the default settings
+    delta = make_T(so3_exp([0.0, 0.002, 0.0]), [0.003, 0.0, 0.004])
+    changes = dict(ground_height_sigma_m=0.05, visual_floor_m=0.01, visual_floor_rad=0.01)
+    changed = used.with_config(**changes)
+    fresh = FusionFilter(np.eye(4), 0, 0.5, T_BC, config=FusionConfig(**changes))
+    fresh.x = used.x.copy()
+    for f in (changed, fresh, used):
+        f.predict_constant_velocity(100_000_000)
+        f.x.p[2] += 0.01
+        assert f.update_ground(0.0).accepted
+        assert f.update_relative_camera(delta, np.diag([1e8] * 6)).accepted
+    assert np.allclose(changed.P, fresh.P, rtol=0, atol=1e-15)
+    assert not np.allclose(changed.P, used.P, rtol=1e-3)  # the defaults give another covariance
