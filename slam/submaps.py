@@ -240,37 +240,49 @@ class SubmapMap:
         return mesh.transform(o3c.Tensor(s.T_world_odom)) if len(mesh.vertex.positions) else mesh
 
     def mesh(self, weight_threshold: float = 3.0) -> o3d.t.geometry.TriangleMesh:
-        """The whole map's mesh in the world: each place from the submap that saw it most."""
-        parts: list[tuple[npt.NDArray, npt.NDArray, npt.NDArray | None, npt.NDArray | None]] = []
-        meshes = []
+        """The whole map's mesh in the world: each place from the submap that saw it most.
+
+        Each submap's grid is read once for its own mesh and once more (when it was spilled to
+        disk) to judge the other submaps' triangles it overlaps: reads grow with the number of
+        submaps, not with its square."""
+        items = []
         for s in self.submaps:
-            mesh = self.submap_mesh(s, weight_threshold)
+            grid = self._grid_of(s)
+            if grid.grid.hashmap().size() == 0:
+                continue
+            mesh = grid.mesh(weight_threshold)
             if len(mesh.vertex.positions) == 0 or len(mesh.triangle.indices) == 0:
                 continue
-            meshes.append((s, mesh))
-        for s, mesh in meshes:
+            mesh = mesh.transform(o3c.Tensor(s.T_world_odom))
             P = mesh.vertex.positions.numpy().astype(np.float64)
             F = mesh.triangle.indices.numpy()
             centroids = P[F].mean(axis=1)
-            own = self._weight_in(s, centroids)
-            keep = np.ones(len(F), dtype=bool)
-            lo, hi = P.min(axis=0), P.max(axis=0)
-            for t, other in meshes:
-                if t is s:
-                    continue
-                Q = other.vertex.positions.numpy()
-                if np.any(Q.max(axis=0) < lo) or np.any(Q.min(axis=0) > hi):
-                    continue
-                w = self._weight_in(t, centroids)
+            items.append({"s": s, "mesh": mesh, "P": P, "F": F, "c": centroids, "lo": P.min(axis=0), "hi": P.max(axis=0),
+                          "own": self._weight_in(s, centroids, grid), "keep": np.ones(len(F), dtype=bool)})
+            del grid
+        for other in items:
+            t = other["s"]
+            near = [it for it in items if it["s"] is not t
+                    and not (np.any(other["hi"] < it["lo"]) or np.any(other["lo"] > it["hi"]))]
+            if not near:
+                continue
+            grid = self._grid_of(t)
+            for it in near:
+                w = self._weight_in(t, it["c"], grid)
+                own = it["own"]
                 # the other submap wins where it saw the place more (ties: the older submap)
-                keep &= ~((w > own) | ((w == own) & (w > 0) & (t.id < s.id)))
-            F = F[keep]
+                it["keep"] &= ~((w > own) | ((w == own) & (w > 0) & (t.id < it["s"].id)))
+            del grid
+        parts: list[tuple[npt.NDArray, npt.NDArray, npt.NDArray | None, npt.NDArray | None]] = []
+        for it in items:
+            F = it["F"][it["keep"]]
             if len(F) == 0:
                 continue
+            mesh = it["mesh"]
             used, inv = np.unique(F, return_inverse=True)
             col = mesh.vertex.colors.numpy()[used] if "colors" in mesh.vertex else None
             nor = mesh.vertex.normals.numpy()[used] if "normals" in mesh.vertex else None
-            parts.append((P[used], inv.reshape(-1, 3), col, nor))
+            parts.append((it["P"][used], inv.reshape(-1, 3), col, nor))
         out = o3d.t.geometry.TriangleMesh()
         if not parts:
             return out
@@ -283,11 +295,12 @@ class SubmapMap:
             out.vertex.normals = o3c.Tensor(np.concatenate([p[3] for p in parts]).astype(np.float32))
         return out
 
-    def _weight_in(self, s: Submap, points_world: npt.NDArray[np.float64]) -> npt.NDArray[np.float32]:
-        """Weight submap ``s`` holds near each world point (0 where it has none, or no surface there)."""
+    def _weight_in(self, s: Submap, points_world: npt.NDArray[np.float64], grid: TsdfMap | None = None) -> npt.NDArray[np.float32]:
+        """Weight submap ``s`` holds near each world point (0 where it has none, or no surface there);
+        ``grid``: its grid when already read."""
         Tinv = np.linalg.inv(s.T_world_odom)
         local = points_world @ Tinv[:3, :3].T + Tinv[:3, 3]
-        tsdf, w = voxel_values(self._grid_of(s), local)
+        tsdf, w = voxel_values(grid if grid is not None else self._grid_of(s), local)
         return np.where(np.abs(tsdf) < 0.999, w, 0.0).astype(np.float32)
 
     def point_cloud(self, weight_threshold: float = 3.0) -> o3d.t.geometry.PointCloud:

@@ -89,6 +89,29 @@ def test_submaps_beyond_the_budget_go_to_disk_and_the_mesh_still_has_them(tmp_pa
     assert TsdfMap.load(saved).grid.hashmap().size() > 0
 
 
+def test_meshing_many_overlapping_spilled_submaps_reads_each_grid_at_most_twice(tmp_path):
+    """Six submaps of one wall (a camera relocalized again and again in one room), five on disk:
+    the merged mesh has the wall once, and each spilled grid is read for its own mesh and once to
+    judge the others' triangles (not once per pair)."""
+    sm = SubmapMap(_make, memory_budget_mb=0.001, spill_dir=tmp_path)
+    d, c = _wall()
+    for k in range(6):
+        if k:
+            sm.start_submap(k, np.eye(4))
+        for _ in range(2):
+            sm.integrate(d, c, K, np.eye(4), 5000.0)
+        sm.active.add_camera(np.zeros(3))
+        sm.enforce_budget(np.zeros(3))
+    assert sm.spilled == 5
+    single = SubmapMap(_make)
+    for _ in range(2):
+        single.integrate(d, c, K, np.eye(4), 5000.0)
+    sm.loaded = 0
+    mesh = sm.mesh(1.0)
+    assert sm.loaded <= 2 * 5, sm.loaded
+    assert abs(len(mesh.triangle.indices) - len(single.mesh(1.0).triangle.indices)) <= 0.05 * len(single.mesh(1.0).triangle.indices)
+
+
 def test_a_live_view_tracking_the_facade_sees_every_submap_integrate():
     from slam.map_delta import MapChangeTracker
 
