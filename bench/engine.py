@@ -134,6 +134,7 @@ def main() -> None:
     ap.add_argument("--suite", action="store_true", help="the real head and the replayed real motions in two worlds")
     ap.add_argument("--seconds", type=float, default=3.0, help="length of each replay in --suite")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README's engine table from this run")
     a = ap.parse_args()
     seqs = suite_sequences(a.seconds) if a.suite else [Path(a.data)]
     table: list[dict] = []
@@ -165,6 +166,28 @@ def main() -> None:
               "", f"Produced by `{cmd} --device {a.device} --repeat {a.repeat}`."]
     (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+    if a.readme:
+        write_readme_table(table, f"{cmd} --device {a.device} --repeat {a.repeat} --readme", f"bench/results/{stem}.md")
+
+
+README_BEGIN, README_END = "<!-- engine table: written by bench/engine.py --readme -->", "<!-- end of engine table -->"
+
+
+def write_readme_table(table: list[dict], cmd: str, source: str) -> None:
+    """The README's engine table (between its two markers) from this run's rows."""
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        raise SystemExit(f"README.md has no engine-table markers ({README_BEGIN!r} ... {README_END!r}); add them where the table goes")
+    rows = ["| sequence | configuration | ATE RMSE (m) | RPE / frame (mm, deg) | fps / Open3D's loop | lost |", "|---|---|---:|---:|---:|---:|"]
+    for t in table:
+        rows.append(f"| {t['data']} | {t['config']} | {t['ate_rmse_m']:.4f} | {t['rpe_frame_mm']:.2f}, {t['rpe_frame_deg']:.3f} | "
+                    f"{_cell(t['fps_ratio'], '.2f')} | {_cell(t['lost_frames'], 'd')} |")
+    rows += ["", f"From `{cmd}` ([{Path(source).name}]({source})); the still camera is each sequence's trivial baseline."]
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    readme.write_text(head + README_BEGIN + "\n" + "\n".join(rows) + "\n" + README_END + tail)
+    print(f"wrote the engine table into {readme}")
 
 
 if __name__ == "__main__":

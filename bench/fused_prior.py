@@ -173,16 +173,17 @@ def _write_md(db: dict) -> None:
         "wheel steps = `FusionFilter.predict_wheels` (a part of it). Re-filtered frames = frames replayed from a "
         "checkpoint after a tick or IMU sample arrived that the filter had extrapolated past.",
         "",
-        "| label | code | run | frames | fps | re-filtered frames | replays | prior CPU [ms/frame] | wheel steps | wheel step CPU [us] | ATE RMSE [m] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| label | code | seed | next samples first | run | frames | fps | re-filtered frames | replays | prior CPU [ms/frame] | wheel steps | wheel step CPU [us] | ATE RMSE [m] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, entry in db["labels"].items():
         code = entry["git"]["commit"] + (" + edits" if entry["git"]["modified"] else "")
+        ahead = "yes" if entry.get("lookahead", False) else "no"
         for i, r in enumerate(entry["runs"], 1):
             lines.append(
-                f"| {label} | {code} | {i} | {r['frames']} | {r['fps']:.2f} | {r['refiltered_frames']} | {r['replays']} | "
+                f"| {label} | {code} | {entry.get('seed', 0)} | {ahead} | {i} | {r['frames']} | {r['fps']:.2f} | {r['refiltered_frames']} | {r['replays']} | "
                 f"{r['prior_cpu_ms_per_frame']:.2f} | {r['wheel_steps']} | {r['wheel_cpu_us_per_step']:.0f} | "
-                f"{r['ate_rmse_m']:.5f} |"
+                f"{r['ate_rmse_m']:.6f} |"
             )
     lines += ["", "Means per label:", "", "| label | fps | re-filtered frames | prior CPU [ms/frame] | wheel step CPU [us] | ATE RMSE [m] | ATE spread between runs [m] |", "|---|---|---|---|---|---|---|"]
     for label, entry in db["labels"].items():
@@ -191,7 +192,7 @@ def _write_md(db: dict) -> None:
         lines.append(
             f"| {label} | {_mean(rows, 'fps'):.2f} | {_mean(rows, 'refiltered_frames'):.1f} | "
             f"{_mean(rows, 'prior_cpu_ms_per_frame'):.2f} | {_mean(rows, 'wheel_cpu_us_per_step'):.0f} | "
-            f"{_mean(rows, 'ate_rmse_m'):.5f} | {max(ates) - min(ates):.5f} |"
+            f"{_mean(rows, 'ate_rmse_m'):.6f} | {max(ates) - min(ates):.1e} |"
         )
     lines += [
         "",
@@ -210,9 +211,15 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--scale", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-lookahead", action="store_true",
+                    help="hand the prior the samples up to each frame only, as a live source does (re-filtering path)")
     args = ap.parse_args()
     fusemap = str(Path(sys.executable).with_name("fusemap"))
-    data = WORK / f"fused_prior_lab_{args.duration:g}s"
+    data = WORK / f"fused_prior_lab_{args.duration:g}s_scale{args.scale:g}_seed{args.seed}"
+    if args.no_lookahead:
+        from slam.priors import FusedPrior
+
+        FusedPrior.lookahead_samples = False  # the samples up to each frame only, as from a live source
     _simulate(fusemap, data, args.duration, args.scale, args.seed)
     runs = []
     for i in range(args.repeats):
@@ -223,11 +230,11 @@ def main() -> int:
     db.update(
         simulate=f"fusemap simulate lab --duration {args.duration:g} --scale {args.scale:g} --seed {args.seed}",
         map="fusemap map DIR --fusion fused --no-mesh",
-        command=f"nice -n 10 .venv/bin/python bench/fused_prior.py --label LABEL --repeats {args.repeats} "
-        f"--duration {args.duration:g} --scale {args.scale:g} --seed {args.seed}",
+        command="nice -n 10 .venv/bin/python bench/fused_prior.py --label LABEL [--seed N] [--no-lookahead] "
+        f"--repeats {args.repeats} --duration {args.duration:g} --scale {args.scale:g}",
         machine=f"{platform.processor() or platform.machine()}, {platform.python_version()}",
     )
-    db["labels"][args.label] = {"git": _git(), "runs": runs}
+    db["labels"][args.label] = {"git": _git(), "seed": args.seed, "lookahead": not args.no_lookahead, "runs": runs}
     JSON_OUT.write_text(json.dumps(db, indent=2) + "\n")
     _write_md(db)
     print(f"wrote {MD_OUT}")

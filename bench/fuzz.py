@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -162,17 +163,16 @@ def write(args, results: dict) -> None:
         f"Commands: {', '.join(sorted({'`' + r['command'] + '`' for r in results.values()}))} (hypothesis, seed {args.seed}; "
         "targets and strategies in `tests/fuzz/targets.py`; `--merge` keeps the rows of earlier runs).",
         f"Machine: {platform.machine()} {platform.python_implementation()} {platform.python_version()}, "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average {os.getloadavg()[0]:.1f} (2 cores).",
         "",
-        "Each parser ran in its own process, side by side with the others on a shared 2-core machine; a parser whose "
-        "time budget ran out before 10^5 cases shows the cases it reached (`partial`: its last checkpoint, every 5000 cases).",
+        "A parser whose time budget ran out before 10^5 cases shows the cases it reached (`partial`: its last "
+        "checkpoint, every 5000 cases).",
         "",
         "A crash is any exception other than the parser's own error type, a message that is not one clear line "
         f"(empty, several lines, over 600 characters), a returned value failing its checks, or a case slower than {args.slow_s} s.",
         "",
-        "A slow case is listed apart from the crashes: on this machine (2 cores, load average 20-30 from other work, "
-        "the fuzzers at nice 19) even a settings file holding `{}` once took 35 s, so a slow case is a starved "
-        "process unless its input is large; each is named below.",
+        "A slow case is listed apart from the crashes: on a shared machine a slow case can be a starved process "
+        "rather than a slow parser (a settings file holding `{}` once took 35 s at load 30); each is named below.",
         "",
         "| parser | what | cases | accepted | rejected | crashes | slow cases | distinct messages | kinds of rejection | slowest case | time |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
