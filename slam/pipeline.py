@@ -42,10 +42,24 @@ class FrameOutcome:
     tracking: TrackingResult
     loop_closure: LoopClosure | None = None  # a loop closed (or relocalization made) at this frame
 
+    def kept(self) -> "FrameOutcome":
+        """What a run keeps of a frame once it was handed on: its poses, status and fitness, without
+        the per-frame matrices only the fusion filter and the live view read at once (the
+        information matrix, the guess, degenerate directions, map anchors) -- a session mapping for
+        hours keeps every frame's record."""
+        t = self.tracking
+        slim = replace(t, T_initial_guess=t.T_world_camera, information=_NO_INFORMATION, min_eigenvalues=(),
+                       degenerate_directions=None, map_anchors=None)
+        return replace(self, tracking=slim)
+
+
+_NO_INFORMATION = np.zeros((6, 6))
+_NO_INFORMATION.setflags(write=False)
+
 
 @dataclass
 class PipelineResult:
-    outcomes: list[FrameOutcome] = field(default_factory=list)
+    outcomes: list[FrameOutcome] = field(default_factory=list)  # what is kept of each frame (FrameOutcome.kept)
     seconds: float = 0.0
 
     @property
@@ -229,12 +243,16 @@ class MappingPipeline:
         self.tracker.set_reference(T, f)
         t3 = time.perf_counter()
         closed = None
-        if self.loop is not None and result.status == "lost" and not relocalized:
-            pass  # with a global map a lost frame is not integrated at a guess
+        # a frame vision lost is integrated where another sensor measured its pose (the wheels
+        # through a white corridor: the map goes on growing at the odometry's pose, so tracking
+        # has a model to come back to); with a global map it is never integrated at a guess
+        placed = result.status != "lost" or relocalized or bool(getattr(self.prior, "pose_measured", False))
+        if self.loop is not None and not placed:
+            pass
         elif self._count % self.integrate_every == 0 or self.map.empty:
             self.map.integrate(depth, colour, f.intrinsics, T, f.depth_scale)
         if self.loop is not None:
-            if result.status != "lost" or relocalized:
+            if placed:
                 closed = self.loop.after_integration(index, f, depth, colour, T, self._prior_pose_covariance(), p.features)
             T = self.loop.world_pose(T)
         self._count += 1
@@ -270,7 +288,7 @@ class MappingPipeline:
                 outcome = self.process(frame, prepared)
             finally:
                 result.seconds = time.perf_counter() - t0
-            result.outcomes.append(outcome)
+            result.outcomes.append(outcome.kept())
             if on_frame is not None:
                 on_frame(outcome)
         if self.loop is not None:

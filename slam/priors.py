@@ -279,6 +279,13 @@ class FusedPrior:
             rec.state_after = self.filter.checkpoint()
 
     # -- MotionPrior -----------------------------------------------------------------------
+    @property
+    def pose_measured(self) -> bool:
+        """Whether the pose ``correct`` returned for the last frame rests on a measurement (wheel
+        travel, an accepted visual update or an outside pose) rather than on constant velocity
+        alone: a frame vision lost is then integrated at it (``MappingPipeline.process``)."""
+        return self._had_source
+
     def predict(self, stamp_ns: int) -> npt.NDArray[np.float64]:
         if self.filter is None:
             self.filter = FusionFilter(
@@ -399,6 +406,7 @@ class WheelPrior:
         self.sync = SensorSync()
         self.x = self.y = self.phi = 0.0
         self._t: int | None = None
+        self.pose_measured = False  # the last predict moved the pose by wheel travel
         self.counters = _PriorCounters()
 
     def add_wheel_ticks(self, ticks: WheelTicks) -> None:
@@ -434,6 +442,7 @@ class WheelPrior:
             )
         if steps:
             self._t = t1
+        self.pose_measured = bool(steps)  # the wheels moved the pose to this frame (see ``FusedPrior.pose_measured``)
         return self._T_world_camera()
 
     def correct(self, result: TrackingResult) -> npt.NDArray[np.float64]:
