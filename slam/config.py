@@ -122,6 +122,11 @@ class LoopClosureConfig(_Section):
     keyframe_angle_deg: float = Field(12.0, gt=0, description="... or this much rotation")
     keyframe_frames: int = Field(20, ge=1, description="... or this many frames")
     keyframe_overlap: float = Field(0.6, ge=0, le=1, description="... or when less than this share of the last keyframe's points is in view")
+    reuse_keyframes: bool = Field(
+        True, description="a frame due a keyframe that is within the keyframe distance and angle of another keyframe of "
+        "the active submap, overlapping its view, attaches to that one instead of adding one (keyframes stay bounded while "
+        "a robot goes round one room)",
+    )
     submap_keyframes: int = Field(10, ge=2, description="keyframes per submap (one voxel-block grid each), at least")
     submap_distance_m: float = Field(
         3.0, ge=0, description="a new submap once the camera is this far (straight line) from where the active one began"

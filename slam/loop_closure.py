@@ -29,7 +29,7 @@ import open3d as o3d
 
 from slam.config import LoopClosureConfig
 from slam.features import FeatureFrame, FeatureOdometry
-from slam.keyframes import Keyframe, KeyframeSelector, sparse_cloud, thumbnail_descriptor
+from slam.keyframes import Keyframe, KeyframeSelector, overlap, sparse_cloud, thumbnail_descriptor
 from slam.mapping import TsdfMap
 from slam.place_recognition import Match, PlaceRecognizer, Rejection
 from slam.pose_graph import Edge, PoseGraph
@@ -96,6 +96,8 @@ class LoopCloser:
         self._frame_kf: list[int] = []  # per integrated frame: its keyframe (-1 before the first)
         self._frame_rel: list[npt.NDArray[np.float64]] = []  # per frame: T_keyframe_camera
         self._frame_index: list[int] = []
+        self._current: int | None = None  # the keyframe new frames attach to (the newest, or one revisited)
+        self.revisits = 0  # keyframe decisions that reattached to a keyframe of the active submap instead
         self._since_kf = 0
         self._travelled = 0.0
         self._last_T: npt.NDArray[np.float64] | None = None
@@ -117,8 +119,11 @@ class LoopCloser:
         """T_world_odom of a keyframe (the newest by default): its optimised pose over its odometry pose."""
         if not self.keyframes:
             return np.eye(4)
-        k = self.keyframes[-1 if keyframe_id is None else keyframe_id]
+        k = self.keyframes[self._current_id() if keyframe_id is None else keyframe_id]
         return self.graph.poses[k.id] @ np.linalg.inv(k.T_odom_camera)
+
+    def _current_id(self) -> int:
+        return self._current if self._current is not None else len(self.keyframes) - 1
 
     def world_pose(self, T_odom_camera: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         return self.correction() @ T_odom_camera
@@ -164,7 +169,7 @@ class LoopCloser:
         self._last_T = T.copy()
         self._recent.append(_Recent(depth, colour, frame.intrinsics, T.copy(), frame.depth_scale))
         depth_m = np.asarray(frame.depth, dtype=np.float32) / np.float32(frame.depth_scale)
-        last = self.keyframes[-1] if self.keyframes else None
+        last = self.keyframes[self._current_id()] if self.keyframes else None
         closed = None
         if self._break_odometry or self.selector.is_keyframe(last, T, self._since_kf, depth_m, frame.intrinsics):
             in_active = [k for k in self.keyframes if k.submap_id == self.map.active.id]
@@ -173,21 +178,31 @@ class LoopCloser:
             full = (len(in_active) >= self.cfg.submap_keyframes
                     and float(np.linalg.norm(T[:3, 3] - in_active[0].T_odom_camera[:3, 3])) >= self.cfg.submap_distance_m
                     ) if in_active else False
-            if self.keyframes and (full or self._reloc is not None):
+            revisited = None
+            if self.cfg.reuse_keyframes and not (full or self._break_odometry or self._reloc is not None):
+                revisited = self._revisited(in_active, last, T, depth_m, frame.intrinsics)
+            if revisited is not None:
+                # back where a keyframe of this submap was: frames attach to it and no keyframe is
+                # added, so a robot going round one room keeps a bounded set (the submap's model
+                # already holds the place; its odometry frame is the one tracking keeps consistent)
+                self._current = revisited.id
+                self.revisits += 1
+            elif self.keyframes and (full or self._reloc is not None):
                 # a new submap anchored at this keyframe, seeded with the last frames so that
                 # tracking has a model at once
                 self.map.start_submap(len(self.keyframes), self.correction())
                 for r in self._recent:
                     self.map.integrate(r.depth, r.colour, r.intrinsics, r.T_odom_camera, r.depth_scale)
-            kf = self._describe(index, frame, depth_m, T)
-            self._add_keyframe(kf)
-            if self._reloc is not None:
-                closed, self._reloc = self._tie_relocalized(kf, self._reloc), None
-            else:
-                closed = self._detect_loop(kf)
+            if revisited is None:
+                kf = self._describe(index, frame, depth_m, T)
+                self._add_keyframe(kf)
+                if self._reloc is not None:
+                    closed, self._reloc = self._tie_relocalized(kf, self._reloc), None
+                else:
+                    closed = self._detect_loop(kf)
             self._since_kf = 0
         self._since_kf += 1
-        kf = self.keyframes[-1]
+        kf = self.keyframes[self._current_id()]
         self._frame_kf.append(kf.id)
         self._frame_rel.append(np.linalg.inv(kf.T_odom_camera) @ T)
         self._frame_index.append(index)
@@ -204,10 +219,40 @@ class LoopCloser:
         return Keyframe(len(self.keyframes), index, frame.stamp_ns, T.copy(), submap, feats,
                         thumbnail_descriptor(np.asarray(frame.colour)), pts, nrm, self._travelled)
 
+    def _revisited(
+        self, in_active: list[Keyframe], current: Keyframe | None, T: npt.NDArray[np.float64], depth_m: npt.NDArray[np.float32],
+        K: CameraIntrinsics,
+    ) -> Keyframe | None:
+        """A keyframe of the active submap, other than the current one, that this frame would not
+        need a new keyframe against (within the keyframe distance and angle of ``T``, its view
+        overlapped); the nearest by distance and angle together, or None."""
+        if not in_active:
+            return None
+        d_max, a_max = self.cfg.keyframe_distance_m, self.cfg.keyframe_angle_deg
+        P = np.stack([k.T_odom_camera[:3, 3] for k in in_active])
+        Z = np.stack([k.T_odom_camera[:3, 2] for k in in_active])  # optical axes
+        d = np.linalg.norm(P - T[:3, 3], axis=1)
+        axis_deg = np.degrees(np.arccos(np.clip(Z @ T[:3, 2], -1.0, 1.0)))  # a lower bound of the rotation angle
+        score = d / d_max + axis_deg / a_max
+        for i in np.argsort(score, kind="stable"):
+            if d[i] > d_max or axis_deg[i] > a_max:
+                continue
+            k = in_active[int(i)]
+            if current is not None and k.id == current.id:
+                continue
+            D = np.linalg.inv(k.T_odom_camera) @ T
+            if _rotation_deg(D[:3, :3]) > a_max:
+                continue
+            if self.cfg.keyframe_overlap > 0 and overlap(k.points, np.linalg.inv(D), depth_m, K) < self.cfg.keyframe_overlap:
+                continue
+            return k
+        return None
+
     def _add_keyframe(self, kf: Keyframe) -> None:
-        prev = self.keyframes[-1] if self.keyframes else None
+        prev = self.keyframes[self._current_id()] if self.keyframes else None
         C = self.correction()
         self.keyframes.append(kf)
+        self._current = kf.id
         self.graph.add_node(C @ kf.T_odom_camera)
         if prev is not None and not self._break_odometry:
             T_ij = np.linalg.inv(prev.T_odom_camera) @ kf.T_odom_camera
@@ -379,6 +424,7 @@ class LoopCloser:
             "candidates_checked": self.candidates_checked,
             "rejected_in_verification": dict(self.rejected_by_reason),
             "keyframes": len(self.keyframes),
+            "keyframe_revisits": self.revisits,
             "submaps": len(self.map.submaps),
             "submaps_on_disk": sum(1 for s in self.map.submaps if not s.in_memory),
             "optimisations": self.optimisations,
