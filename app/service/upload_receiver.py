@@ -8,6 +8,7 @@ import os
 import re
 import shutil
 import stat
+import struct
 import zipfile
 import zlib
 from collections.abc import AsyncIterator
@@ -102,6 +103,17 @@ def _discard(state: dict, folder: Path) -> None:
     shutil.rmtree(folder, ignore_errors=True)
 
 
+# what Python's zipfile raises on a damaged archive: besides BadZipFile, an extra field cut short
+# (IndexError, struct.error), an entry "made by" a version it does not know (NotImplementedError),
+# a name that is not UTF-8 or CP437 (UnicodeDecodeError), a bad deflate stream (zlib.error)
+_DAMAGED = (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError, ValueError, IndexError, KeyError,
+            struct.error, zlib.error)
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())[:200] or type(e).__name__
+
+
 def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
     """A zip's entries under ``dest`` (an entry that escapes it, a link or a bomb is refused);
     other files stay as they are. Returns the folder or file to open."""
@@ -109,13 +121,15 @@ def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
         return archive
     try:
         opened = zipfile.ZipFile(archive)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:  # is_zipfile only looks at the end record
-        raise UploadRefused(f"the zip is damaged: {e}") from None
+    except _DAMAGED as e:  # is_zipfile only looks at the end record
+        raise UploadRefused(f"the zip is damaged: {_one_line(e)}") from None
     with opened as z:
         total = 0
         root = dest.resolve()
         for info in z.infolist():
             name = info.filename
+            if not name:
+                raise UploadRefused("the zip is damaged: an entry has an empty name")
             if name.startswith(("/", "\\")) or ".." in Path(name.replace("\\", "/")).parts or ":" in name.split("/")[0]:
                 raise UploadRefused(f"zip entry {name!r} escapes the upload folder; refused")
             if stat.S_ISLNK(info.external_attr >> 16):
@@ -127,8 +141,8 @@ def unpack(archive: Path, dest: Path, max_bytes: int) -> Path:
                 raise UploadTooLarge(f"the zip unpacks to over {max_bytes / 1e6:.0f} MB; refused")
         try:
             z.extractall(dest)
-        except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError, ValueError, zlib.error) as e:
-            raise UploadRefused(f"the zip is damaged: {str(e)[:200]}") from None
+        except _DAMAGED as e:
+            raise UploadRefused(f"the zip is damaged: {_one_line(e)}") from None
     archive.unlink()
     return dataset_root(dest)
 

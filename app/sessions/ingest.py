@@ -22,7 +22,7 @@ import struct
 import threading
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -189,12 +189,19 @@ def camera_from_json(d: dict) -> CameraAnnouncement:
     rig = HANDHELD
     r = d.get("rig")
     if isinstance(r, dict):
+        w = r.get("wheel")
+        if isinstance(w, dict):
+            known = {f.name for f in fields(WheelCalibration)}
+            unknown = sorted(_shown(k) for k in w if k not in known)
+            if unknown:
+                raise IngestError(f"camera message's rig: wheel has no field {', '.join(unknown)[:200]}; "
+                                  f"its fields are {', '.join(sorted(known))}")
         try:
-            wheel = WheelCalibration(**r["wheel"]) if isinstance(r.get("wheel"), dict) else None
+            wheel = WheelCalibration(**w) if isinstance(w, dict) else None
             rig = Rig(wheel, np.asarray(r.get("T_base_camera", np.eye(4)), dtype=np.float64),
                       np.asarray(r.get("T_base_imu", np.eye(4)), dtype=np.float64))
         except (TypeError, ValueError, OverflowError) as e:
-            raise IngestError(f"camera message's rig: {e}") from None
+            raise IngestError(f"camera message's rig: {' '.join(str(e).split())[:300]}") from None
         if rig.T_base_camera.shape != (4, 4) or rig.T_base_imu.shape != (4, 4):
             raise IngestError("rig mounts T_base_camera and T_base_imu must be 4x4 matrices")
     return CameraAnnouncement(K, float(scale), rig)
