@@ -21,6 +21,7 @@ from app.runs import Run, build_run
 from app.settings import FusemapSettings
 from drivers.base import DatasetSource
 from slam.evaluation import EvaluationError, ate, rpe, still_camera
+from slam.mesh_export import ply_complete
 from slam.pipeline import FrameOutcome, PipelineResult
 from slam.trajectory_io import Trajectory, write_tum
 from slam.types import SlamError
@@ -124,7 +125,8 @@ def write_results(
         mesh = None
     if mesh is not None:
         tmp = out_dir / "mesh.tmp.ply"
-        if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):  # Open3D says False (disk full, ...) instead of raising
+        # Open3D says False (disk full, ...) instead of raising, or True for a file cut short: its size is checked
+        if not (o3d.t.io.write_triangle_mesh(str(tmp), mesh) and ply_complete(tmp)):
             tmp.unlink(missing_ok=True)
             raise OSError(f"could not write {out_dir / 'mesh.ply'} (is the disk full?)")
         tmp.replace(out_dir / "mesh.ply")

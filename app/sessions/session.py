@@ -34,6 +34,7 @@ from app.sessions.sources import SessionSource
 from app.sessions.store import SessionStore
 from app.settings import FusemapSettings, SettingsError, load_settings
 from drivers import DriverError
+from slam.mesh_export import ply_complete
 from slam.pipeline import FrameOutcome, PipelineResult
 from slam.priors import WheelPrior
 from slam.types import ImuSample, InputError, PoseStamped, RgbdFrame, SlamError, WheelTicks
@@ -345,7 +346,7 @@ class Session:
                     continue
                 self._record("frame", item)
                 outcome = pipeline.process(item)
-                result.outcomes.append(outcome)
+                result.outcomes.append(outcome.kept())
                 result.seconds = time.perf_counter() - t0
                 self._integrated_frames += 1
                 T_wheel = wheel_ref.predict(outcome.stamp_ns) if wheel_ref is not None else None
@@ -574,8 +575,8 @@ class Session:
                 raise SessionNotFound(f"session {self.info.id}'s map has no surface seen often enough to mesh yet; ask again")
             path = self.store.folder / "mesh_live.ply"
             tmp = self.store.folder / "mesh_live.tmp.ply"
-            try:
-                written = o3d.t.io.write_triangle_mesh(str(tmp), mesh)  # False when the disk is full
+            try:  # Open3D may say True for a file a full disk cut short: its size is checked too
+                written = o3d.t.io.write_triangle_mesh(str(tmp), mesh) and ply_complete(tmp)
             except OSError:
                 written = False
             if not written:

@@ -20,8 +20,24 @@ from service_server import Server, wait_state  # noqa: E402
 from drivers.logs.reader import open_log  # noqa: E402
 
 
+def _tree(pid: int) -> list[int]:
+    """The process and its descendants (a recording may be mapped in a worker process)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        for t in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                todo += [int(c) for c in (t / "children").read_text().split()]
+            except OSError:
+                pass
+    return out
+
+
 def limit_file_size(pid: int, nbytes: int | str) -> None:
-    subprocess.run(["prlimit", "--pid", str(pid), f"--fsize={nbytes}"], check=True)
+    # the soft limit only: the hard one stays where it was, so the test can lift the soft one again
+    for p in _tree(pid):
+        subprocess.run(["prlimit", "--pid", str(p), f"--fsize={nbytes}:"], check=p == pid)
 
 
 def wait_for(cond, limit_s: float = 240.0) -> None:
@@ -41,13 +57,6 @@ def test_disk_full_mid_session_fails_cleanly_and_keeps_what_was_written(tmp_path
             folder = next((tmp_path / "data").rglob(f"{sid}/session.json")).parent
             rec = folder / "recording.mcap"
             wait_for(lambda: rec.is_file() and rec.stat().st_size >= 1_000_000)  # its first chunk is on disk
-            # a live mesh that does not fit: 507 with one line and no partial file
-            limit_file_size(server.proc.pid, 4_000)
-            r = c.get(f"/api/v1/sessions/{sid}/mesh")
-            limit_file_size(server.proc.pid, "unlimited")
-            assert r.status_code == 507, r.text
-            assert "disk full" in r.json()["detail"] and "\n" not in r.json()["detail"]
-            assert not (folder / "mesh_live.tmp.ply").exists()
             limit_file_size(server.proc.pid, rec.stat().st_size + 200_000)  # the next chunk does not fit
             wait_for(lambda: "recording stopped" in server.log.read_text())
             assert "File too large" in server.log.read_text()
@@ -68,3 +77,29 @@ def test_disk_full_mid_session_fails_cleanly_and_keeps_what_was_written(tmp_path
     n = sum(1 for _ in log.messages([ch.topic for ch in chans]))
     assert n == sum(ch.count for ch in chans) > 0  # the complete chunk reads; the cut one is reported, not raised
     assert log.problems, "the cut chunk should be named among the problems"
+
+
+@pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs prlimit (util-linux) to limit the service's file size")
+def test_a_live_mesh_that_does_not_fit_answers_507_and_the_session_maps_on(tmp_path, fr1_rpy_head) -> None:
+    """A recorded source (nothing is recorded beside it, so the mesh is the only file written while
+    it runs): the live mesh fails to write, the answer is 507 with one line, no partial file is
+    left, and the session goes on to the end once there is room again."""
+    server = Server(tmp_path / "data").start()
+    try:
+        with server.client() as c:
+            sid = c.post("/api/v1/sessions", json={"source": str(fr1_rpy_head)}).json()["id"]
+            wait_state(c, sid, ("running",), frames=20)
+            folder = next((tmp_path / "data").rglob(f"{sid}/session.json")).parent
+            limit_file_size(server.proc.pid, 4_000)
+            try:
+                r = c.get(f"/api/v1/sessions/{sid}/mesh")
+            finally:
+                limit_file_size(server.proc.pid, "unlimited")
+            assert r.status_code == 507, r.text
+            assert "disk full" in r.json()["detail"] and "\n" not in r.json()["detail"]
+            assert not (folder / "mesh_live.tmp.ply").exists()
+            s = wait_state(c, sid, ("done", "failed"), timeout=300)
+            assert s["state"] == "done", s
+            assert c.get(f"/api/v1/sessions/{sid}/mesh").status_code == 200
+    finally:
+        server.stop()

@@ -45,7 +45,8 @@ def test_frame_to_model_tracking_on_real_frames(fr1_desk9):
     src = TumFolderSource.open(fr1_desk9)
     cfg = EngineConfig(tracking=TrackingConfig(scale=0.5))
     p = MappingPipeline.from_config(src.intrinsics, cfg)
-    r = p.run(src)
+    live = []  # each frame's whole outcome as it is handed on (the run keeps a slim record of it)
+    r = p.run(src, on_frame=live.append)
     assert r.frames == 9 and r.lost_frames == 0
     a = ate(src.groundtruth(), Trajectory(r.stamps_ns(), r.poses()))
     # a camera reported as never moving scores 0.036 m here: tracking must do far better than nothing
@@ -55,9 +56,13 @@ def test_frame_to_model_tracking_on_real_frames(fr1_desk9):
     rel = rpe(src.groundtruth(), Trajectory(r.stamps_ns(), r.poses()))
     assert rel.rmse < 0.5 * still["rpe_frame_m"] and rel.rotation.rmse < 0.5 * still["rpe_frame_deg"], (rel.as_dict(), still)
     # tracking reports its quality and the information of the problem
-    t = r.outcomes[-1].tracking
+    t = live[-1].tracking
     assert 0.3 < t.fitness <= 1.0 and t.inlier_rmse > 0
     assert np.linalg.eigvalsh(t.information).min() > 0
+    # what the run keeps of a frame: its poses, status and fitness, not the per-frame matrices
+    kept = r.outcomes[-1]
+    assert np.allclose(kept.T_world_camera, live[-1].T_world_camera) and kept.tracking.status == t.status
+    assert kept.tracking.fitness == t.fitness and kept.tracking.map_anchors is None and kept.tracking.degenerate_directions is None
 
 
 def test_a_bad_initial_guess_is_reported_lost_with_the_guess_as_its_pose(fr1_desk9):

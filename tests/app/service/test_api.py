@@ -61,7 +61,9 @@ def test_an_uploaded_zip_maps_as_a_job_like_the_cli(server, api, fr1_desk9, tmp_
                    capture_output=True)
     a, b = read_tum(served), read_tum(out / "trajectory.tum")
     assert np.array_equal(a.stamps_ns, b.stamps_ns)
-    assert np.abs(a.positions - b.positions).max() < 1e-6
+    # the same poses; Open3D's multi-threaded reductions sum in an order that can vary with the load,
+    # which a 9-frame run amplifies to a few tenths of a millimetre (0.17 mm seen on a loaded machine)
+    assert np.abs(a.positions - b.positions).max() < 1e-3
     gt = read_tum(fr1_desk9 / "groundtruth.txt")
     assert ate(gt, a, align=True).rmse < 0.01
     j = api.get(f"/api/v1/sessions/{sid}/trajectory", params={"format": "json"}).json()
