@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import os
 import platform
 import statistics
@@ -87,12 +88,20 @@ def suite_sequences(seconds: float) -> list[Path]:
 
 def measure(data: Path, device: str, repeat: int, tmp: Path) -> list[dict]:
     gt = read_tum(data / "groundtruth.txt")
-    rows: dict[str, dict] = {n: {k: [] for k in ("ate", "rpe_m", "rpe_deg", "fps", "ratio", "rss", "lost")} for n in CONFIGS}
+    rows: dict[str, dict] = {n: {k: [] for k in ("ate", "rpe_m", "rpe_deg", "fps", "ratio", "rss", "lost", "failed")} for n in CONFIGS}
     stamps = None
     for rep in range(repeat):
         anchor_fps = None
         for name, run in CONFIGS.items():
-            r = run(data, tmp / f"{data.name}_{rep}_{list(CONFIGS).index(name)}", device)
+            try:
+                r = run(data, tmp / f"{data.name}_{rep}_{list(CONFIGS).index(name)}", device)
+            except subprocess.CalledProcessError as e:  # a reference loop that gives up is a result too
+                text = " ".join((e.stderr or "").split())
+                m = re.search(r"\.(?:cpp|h):\d+: (.*?)(?:\x1b|$)", text)  # Open3D's "[Open3D Error] (fn) file.cpp:N: why"
+                why = (m.group(1) if m else text[-120:]).strip()[:120]
+                rows[name]["failed"].append(why or f"exit status {e.returncode}")
+                print(f"{data.name} {name}: failed ({rows[name]['failed'][-1]})", flush=True)
+                continue
             est = read_tum(r["traj"])
             stamps = est.stamps_ns
             rel = rpe(gt, est, 1, "frames")
@@ -101,19 +110,23 @@ def measure(data: Path, device: str, repeat: int, tmp: Path) -> list[dict]:
             row["rpe_m"].append(rel.rmse)
             row["rpe_deg"].append(rel.rotation.rmse)
             row["fps"].append(r["fps"])
-            anchor_fps = anchor_fps or r["fps"]
-            row["ratio"].append(r["fps"] / anchor_fps)
+            if name == ANCHOR:
+                anchor_fps = r["fps"]
+            if anchor_fps:
+                row["ratio"].append(r["fps"] / anchor_fps)
             row["rss"].append(r["peak_rss_mb"])
             row["lost"].append(r["lost"])
             print(f"{data.name} {name}: ATE {row['ate'][-1]:.4f} m, RPE {1000 * rel.rmse:.2f} mm "
-                  f"{rel.rotation.rmse:.3f} deg, {r['fps']:.2f} fps (x{row['ratio'][-1]:.2f})", flush=True)
+                  f"{rel.rotation.rmse:.3f} deg, {r['fps']:.2f} fps (x{row['ratio'][-1] if row['ratio'] else float('nan'):.2f})", flush=True)
     med = statistics.median
-    table = [{
+    table = [{"data": data.name, "config": f"{name} (failed: {r['failed'][0]})", "ate_rmse_m": None, "ate_rmse_max_m": None,
+              "rpe_frame_mm": None, "rpe_frame_deg": None, "fps": None, "fps_ratio": None, "peak_rss_mb": None, "lost_frames": None}
+             if not r["ate"] else {
         "data": data.name, "config": name, "ate_rmse_m": round(med(r["ate"]), 4), "ate_rmse_max_m": round(max(r["ate"]), 4),
         "rpe_frame_mm": round(1000 * med(r["rpe_m"]), 2), "rpe_frame_deg": round(med(r["rpe_deg"]), 3),
-        "fps": round(med(r["fps"]), 2), "fps_ratio": round(med(r["ratio"]), 2), "peak_rss_mb": round(max(r["rss"]), 0),
+        "fps": round(med(r["fps"]), 2), "fps_ratio": round(med(r["ratio"]), 2) if r["ratio"] else None, "peak_rss_mb": round(max(r["rss"]), 0),
         "lost_frames": None if r["lost"][0] is None else max(r["lost"]),
-    } for name, r in rows.items()]
+    } for name, r in rows.items()]  # noqa: E501
     still = still_camera(gt, stamps)
     table.append({"data": data.name, "config": "still camera (does nothing)", "ate_rmse_m": round(still["ate_rmse_m"], 4),
                   "ate_rmse_max_m": None, "rpe_frame_mm": round(1000 * still["rpe_frame_m"], 2),
@@ -156,8 +169,8 @@ def main() -> None:
     ]
     for t in table:
         lines.append(
-            f"| {t['data']} | {t['config']} | {t['ate_rmse_m']:.4f} | {_cell(t['ate_rmse_max_m'], '.4f')} | "
-            f"{t['rpe_frame_mm']:.2f} | {t['rpe_frame_deg']:.3f} | {_cell(t['fps'], '.2f')} | {_cell(t['fps_ratio'], '.2f')} | "
+            f"| {t['data']} | {t['config']} | {_cell(t['ate_rmse_m'], '.4f')} | {_cell(t['ate_rmse_max_m'], '.4f')} | "
+            f"{_cell(t['rpe_frame_mm'], '.2f')} | {_cell(t['rpe_frame_deg'], '.3f')} | {_cell(t['fps'], '.2f')} | {_cell(t['fps_ratio'], '.2f')} | "
             f"{_cell(t['peak_rss_mb'], '.0f')} | {_cell(t['lost_frames'], 'd')} |"
         )
     cmd = "python bench/engine.py " + (f"--suite --seconds {a.seconds:g}" if a.suite else a.data)
@@ -181,7 +194,8 @@ def write_readme_table(table: list[dict], cmd: str, source: str) -> None:
         raise SystemExit(f"README.md has no engine-table markers ({README_BEGIN!r} ... {README_END!r}); add them where the table goes")
     rows = ["| sequence | configuration | ATE RMSE (m) | RPE / frame (mm, deg) | fps / Open3D's loop | lost |", "|---|---|---:|---:|---:|---:|"]
     for t in table:
-        rows.append(f"| {t['data']} | {t['config']} | {t['ate_rmse_m']:.4f} | {t['rpe_frame_mm']:.2f}, {t['rpe_frame_deg']:.3f} | "
+        rpe_cell = "" if t["rpe_frame_mm"] is None else f"{t['rpe_frame_mm']:.2f}, {t['rpe_frame_deg']:.3f}"
+        rows.append(f"| {t['data']} | {t['config']} | {_cell(t['ate_rmse_m'], '.4f')} | {rpe_cell} | "
                     f"{_cell(t['fps_ratio'], '.2f')} | {_cell(t['lost_frames'], 'd')} |")
     rows += ["", f"From `{cmd}` ([{Path(source).name}]({source})); the still camera is each sequence's trivial baseline."]
     head, rest = text.split(README_BEGIN, 1)
