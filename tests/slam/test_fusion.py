@@ -13,8 +13,8 @@ from slam.priors import FusedPrior, ThesisPrior, WheelPrior
 from slam.types import PoseStamped, TrackingResult, WheelTicks
 from slam.wheel_odometry import WheelCalibration
 
-T_BC = make_T(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [0.15, 0.0, 0.4])
-INFO = np.diag([1 / 0.003**2] * 3 + [1 / 0.002**2] * 3)
+from tests.slam.planar_drive import INFO, T_BC
+from tests.slam.planar_drive import planar_drive as _drive
 
 
 def _is_spd(P: np.ndarray) -> bool:
@@ -22,31 +22,6 @@ def _is_spd(P: np.ndarray) -> bool:
     sym = np.allclose(P, P.T, atol=1e-15)
     scale = np.abs(P).max()
     return sym and np.linalg.eigvalsh(P[:17, :17]).min() > 0 and np.linalg.eigvalsh(P).min() > -1e-9 * scale
-
-
-def _drive(seconds: float = 8.0, rate: float = 100.0):
-    """Ground-truth planar drive (straight then a left arc) with its true wheel ticks."""
-    cal = WheelCalibration()
-    n = int(seconds * rate)
-    dt = 1.0 / rate
-    t = np.arange(n + 1) * dt
-    v = np.where(t > 0.5, 0.5, 0.0)
-    w = np.where(t > 4.0, 0.4, 0.0)
-    x = y = phi = 0.0
-    X = [(0.0, 0.0, 0.0)]
-    b = cal.track_width_m
-    L = R = 0.0
-    ticks = [WheelTicks(0, 0, 0)]
-    for i in range(n):
-        h = phi + 0.5 * w[i] * dt
-        x += v[i] * dt * math.cos(h)
-        y += v[i] * dt * math.sin(h)
-        phi += w[i] * dt
-        X.append((x, y, phi))
-        L += (v[i] - w[i] * b / 2) * dt / cal.metres_per_tick_left
-        R += (v[i] + w[i] * b / 2) * dt / cal.metres_per_tick_right
-        ticks.append(WheelTicks(int(round(t[i + 1] * 1e9)), int(round(L)), int(round(R))))
-    return t, np.array(X), w, ticks
 
 
 def _T_world_base(p):

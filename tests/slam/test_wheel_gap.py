@@ -2,46 +2,22 @@
 with vision, loses no frame, and uses the wheels again afterwards (the first sample after the gap
 carries the cumulative counts of the whole gap, which must not be counted twice)."""
 
-import math
-
 import numpy as np
 
 from slam.geometry import make_T, so3_exp
 from slam.priors import FusedPrior
-from slam.types import TrackingResult, WheelTicks
+from slam.types import TrackingResult
 from slam.wheel_odometry import WheelCalibration
 
-T_BC = make_T(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]), [0.15, 0.0, 0.4])
-INFO = np.diag([1 / 0.003**2] * 3 + [1 / 0.002**2] * 3)
+from tests.slam.planar_drive import INFO, T_BC, planar_drive
 
-
-def drive(seconds: float = 10.0, rate: float = 100.0):
-    """A planar drive (straight, then a left arc) and its true cumulative wheel ticks at ``rate``."""
-    cal = WheelCalibration()
-    n = int(seconds * rate)
-    dt = 1.0 / rate
-    t = np.arange(n + 1) * dt
-    v = np.where(t > 0.5, 0.5, 0.0)
-    w = np.where(t > 4.0, 0.3, 0.0)
-    x = y = phi = 0.0
-    X = [(0.0, 0.0, 0.0)]
-    L = R = 0.0
-    ticks = [WheelTicks(0, 0, 0)]
-    for i in range(n):
-        h = phi + 0.5 * w[i] * dt
-        x += v[i] * dt * math.cos(h)
-        y += v[i] * dt * math.sin(h)
-        phi += w[i] * dt
-        X.append((x, y, phi))
-        L += (v[i] - w[i] * cal.track_width_m / 2) * dt / cal.metres_per_tick_left
-        R += (v[i] + w[i] * cal.track_width_m / 2) * dt / cal.metres_per_tick_right
-        ticks.append(WheelTicks(int(round(t[i + 1] * 1e9)), int(round(L)), int(round(R))))
-    return t, np.array(X), ticks
-
+def drive():
+    """Ten seconds: straight, then a left arc at 0.3 rad/s; (t, (x, y, phi), ticks) at 100 Hz."""
+    t, X, _, ticks = planar_drive(10.0, turn_rad_s=0.3)
+    return t, X, ticks
 
 def camera_pose(p) -> np.ndarray:
     return make_T(so3_exp([0.0, 0.0, p[2]]), [p[0], p[1], 0.0]) @ T_BC
-
 
 def run(gap_s: tuple[float, float] | None, vision_until_s: float, seed: int = 0):
     """Frames at 100/3 Hz; ticks as they arrive (none inside ``gap_s``); vision (1 mm / 0.5 mrad
@@ -69,10 +45,8 @@ def run(gap_s: tuple[float, float] | None, vision_until_s: float, seed: int = 0)
         out.append((t[i], prior.correct(res), T_gt))
     return prior, out
 
-
 def position_error(rows, t0: float, t1: float) -> float:
     return max(float(np.linalg.norm(E[:3, 3] - G[:3, 3])) for s, E, G in rows if t0 <= s <= t1)
-
 
 def test_vision_bridges_the_gap_and_the_wheels_carry_on_after_it():
     # the link is down from 3 s to 5 s (in the arc's start); vision is lost from 6 s on, so the last
@@ -86,7 +60,6 @@ def test_vision_bridges_the_gap_and_the_wheels_carry_on_after_it():
     no_gap = position_error(no_gap_rows, 6.0, 10.0)
     assert with_gap < 0.05, f"wheels did not carry the pose after the gap: {with_gap:.3f} m off"
     assert with_gap < no_gap + 0.02, (with_gap, no_gap)  # 10 against 2 mm when measured
-
 
 def test_without_wheels_after_the_gap_the_pose_would_drift():
     """The effect the test above relies on: with neither wheels (the link never comes back) nor
