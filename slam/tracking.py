@@ -30,6 +30,8 @@ from slam.geometry import se3_exp, se3_log
 from slam.mapping import RaycastImages, TsdfMap
 from slam.types import CameraIntrinsics, InputError, RgbdFrame, TrackingResult
 
+_OWN_MOTION_PASSES = 2
+
 _METHODS = {
     "point-to-plane": o3d.t.pipelines.odometry.Method.PointToPlane,
     "intensity": o3d.t.pipelines.odometry.Method.Intensity,
@@ -155,6 +157,8 @@ class FrameToModelTracker:
         self._offset_frames = 0
         self.offset_trusted = False  # whether the colour and depth stamps are being taken as the capture times
         self._offset_s = 0.0  # the frame being tracked's colour-depth offset
+        self._A_used = np.eye(4)  # T_depth_colour the feature term's estimate with the offset was moved by
+        self._interval_s = 0.0  # depth time of the frame being tracked minus the reference's
         # the local map of the feature term: keypoints of earlier references kept at their poses, one
         # per region of view; the frame is also matched against the ones near its guess, so a camera
         # that comes back to a view is tied to where the map had it, not only to its last frames
@@ -265,6 +269,8 @@ class FrameToModelTracker:
         if self._worker is None:
             self._worker = ThreadPoolExecutor(1, thread_name_prefix="features")
         A = self._colour_motion(frame)  # T_depth_colour of this frame (identity: captured together, or no velocity)
+        self._A_used = A
+        self._interval_s = 0.0 if self._ref_time_ns is None else (frame.depth_time_ns - self._ref_time_ns) / 1e9
         apart = abs(frame.colour_offset_s) >= 0.002 and not np.array_equal(A, np.eye(4))  # below 2 ms: the same pose
         A_inv = np.linalg.inv(A)
         features, K = self.features, frame.intrinsics
@@ -428,12 +434,21 @@ class FrameToModelTracker:
         T = T_guess @ delta
         if pending is not None and self._reference is not None:
             T_world_ref = self._reference[1]
-            est = self._choose(*pending.result(), T, self._offset_s)
-            if est is not None and self._jump_too_large(np.linalg.inv(T) @ T_world_ref @ est.T_ref_cur):
-                est = None  # a gross mismatch (e.g. repeated texture): keep the dense pose
+            e0, e1 = pending.result()
+            est = self._choose(e0, e1, T, self._offset_s)
+            T_feature = None if est is None else T_world_ref @ est.T_ref_cur
+            if T_feature is not None and self._jump_too_large(np.linalg.inv(T) @ T_feature):
+                # a gross mismatch: repeated texture fools the features, or the dense term slid along a
+                # direction the geometry leaves free (a plain wall); the one nearer the motion prior is kept
+                if self._jump_score(np.linalg.inv(T_guess) @ T_feature) < self._jump_score(delta):
+                    T = T_feature
+                est = None
             self.last_feature_estimate = est
             if est is not None:
-                T = fuse_poses(T, info, T_world_ref @ est.T_ref_cur, self.feature_weight * est.information)
+                T_dense, H = T, self.feature_weight * est.information
+                T = fuse_poses(T_dense, info, T_feature, H)
+                if est is e1 and 0.0 < self._interval_s <= 0.1:
+                    T, T_feature = self._on_own_motion(T_dense, info, T_world_ref, est.T_ref_cur @ self._A_used, H, T)
         return TrackingResult(
             stamp_ns=stamp_ns,
             T_world_camera=T,
@@ -447,8 +462,33 @@ class FrameToModelTracker:
             seconds=time.perf_counter() - t0,
         )
 
+    def _on_own_motion(
+        self, T_dense: npt.NDArray[np.float64], info: npt.NDArray[np.float64], T_world_ref: npt.NDArray[np.float64],
+        C_ref: npt.NDArray[np.float64], H: npt.NDArray[np.float64], T: npt.NDArray[np.float64],
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """The fused pose, and the feature term's, with the colour camera placed by this frame's own motion.
+
+        The feature term measures the colour camera (``C_ref``: its pose in the reference); the
+        depth camera is that moved over the capture offset. The previous interval's velocity
+        misses the hand's acceleration (0.13 deg median over 11 ms at 1.2 rad/s, with exact poses),
+        and the dense term's coupling of rotation and translation turns that into millimetres, so
+        the motion is taken from the reference to this frame's fused pose instead (the colour
+        instant lies inside that interval when colour is captured first) and the fusion redone:
+        each pass divides the error of the offset's motion by about interval / offset. What is left
+        is the acceleration within the interval (tests/slam/test_features.py: 0.42 -> 0.18 deg)."""
+        for _ in range(_OWN_MOTION_PASSES):
+            twist = se3_log(np.linalg.inv(T_world_ref) @ T) / self._interval_s
+            A = se3_exp(twist * self._offset_s)
+            T_feature = T_world_ref @ C_ref @ np.linalg.inv(A)
+            T = fuse_poses(T_dense, info, T_feature, H)
+        return T, T_feature
+
     def _jump_too_large(self, delta: npt.NDArray[np.float64]) -> bool:
         return bool(np.linalg.norm(delta[:3, 3]) > self.max_translation_m or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg)
+
+    def _jump_score(self, delta: npt.NDArray[np.float64]) -> float:
+        """Size of a motion in units of the largest jump allowed (translation and rotation summed)."""
+        return float(np.linalg.norm(delta[:3, 3]) / self.max_translation_m + _rotation_deg(delta[:3, :3]) / self.max_rotation_deg)
 
     def _lost(self, stamp_ns: int, T_guess: np.ndarray, t0: float, fitness: float = 0.0, rmse: float = 0.0) -> TrackingResult:
         return TrackingResult(

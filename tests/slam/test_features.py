@@ -164,3 +164,32 @@ def test_the_tracker_takes_the_stamps_as_capture_times_only_when_the_dense_term_
             chosen = tr._choose(est(0.0), est(1.0), dense, -0.011)
         assert tr.offset_trusted is trusted and tr._offset_frames == 3
         assert np.allclose(chosen.T_ref_cur, est(1.0 if trusted else 0.0).T_ref_cur)
+
+
+def test_colour_is_placed_by_the_frame_own_motion_not_the_previous_interval():
+    """A hand turning faster and faster: the previous interval's velocity misplaces the colour
+    camera over the capture offset; taken from the reference to this frame's fused pose, the
+    depth camera's pose comes out more than twice as close to the truth (0.42 -> 0.18 deg here:
+    what is left is the acceleration within the interval itself)."""
+    w0, alpha = 1.2, 15.0  # rad/s about the camera's y axis, rad/s^2 (a hand-held turn speeding up)
+
+    def pose(t: float) -> np.ndarray:
+        return se3_exp([0, 0, 0, 0, w0 * t + 0.5 * alpha * t * t, 0])
+
+    dt, offset = 0.033, -0.011  # depth 33 ms after the reference's, colour 11 ms before its depth
+    D_true, C_true = pose(dt), pose(dt + offset)
+    v_prev = se3_log(np.linalg.inv(pose(-dt)) @ pose(0.0)) / dt  # what the last interval gives
+    A_prev = se3_exp(v_prev * offset)
+    info_dense = np.diag([1e6, 1e6, 1e6, 1e-2, 1e-2, 1e-2])  # the dense term: firm in translation only
+    info_feat = np.diag([1e2, 1e2, 1e2, 1e6, 1e6, 1e6])  # the feature term: firm in rotation
+    tr = FrameToModelTracker(features=FeatureOdometry(100))
+    tr._interval_s, tr._offset_s = dt, offset
+    T_before = fuse_poses(D_true, info_dense, C_true @ np.linalg.inv(A_prev), info_feat)
+    T_after, T_feature = tr._on_own_motion(D_true, info_dense, np.eye(4), C_true, info_feat, T_before)
+
+    def err_deg(T: np.ndarray) -> float:
+        return float(np.degrees(np.linalg.norm(se3_log(np.linalg.inv(D_true) @ T)[3:])))
+
+    assert err_deg(T_before) > 0.01
+    assert err_deg(T_after) < 0.5 * err_deg(T_before)
+    assert err_deg(T_feature) < 0.5 * err_deg(T_before)
