@@ -77,6 +77,17 @@ class TrackingConfig(_Section):
         "20 ms apart) in the feature term: keypoints lifted along their colour rays into the depth frame, the colour "
         "pose moved to the depth time by the velocity of the last two frames"
     )
+    motion_prior_weight: float = Field(
+        50.0, ge=0,
+        description="weight of the motion prior's translation where the dense and feature poses are combined, against "
+        "their informations, which come out about 50x too confident (the squared Mahalanobis length of their "
+        "disagreement has a median of 300-1300 where 6 degrees of freedom give 5.3); it holds the direction both leave "
+        "free, along which their combination otherwise slides (0 = the guess plays no part)",
+    )
+    motion_prior_sigma_m: float = Field(
+        0.01, gt=0, description="error of the constant-velocity guess's translation per 1/30 s, growing with the square "
+        "of the interval (an unmodelled acceleration); its rotation is left to the measurements"
+    )
     feature_keyframes: int = Field(
         0, ge=0, le=8,
         description="also match the ORB feature term against this many earlier frames kept at their poses, one per "

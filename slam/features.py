@@ -272,13 +272,18 @@ def reprojection_information(
 
 
 def fuse_poses(
-    T_a: npt.NDArray[np.float64], H_a: npt.NDArray[np.float64], T_b: npt.NDArray[np.float64], H_b: npt.NDArray[np.float64]
+    T_a: npt.NDArray[np.float64], H_a: npt.NDArray[np.float64], T_b: npt.NDArray[np.float64], H_b: npt.NDArray[np.float64],
+    *more: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
 ) -> npt.NDArray[np.float64]:
-    """Information-weighted mean of two estimates of one pose (informations as right perturbations of it).
+    """Information-weighted mean of estimates of one pose (informations as right perturbations of it).
 
-    Minimises |xi|^2_{H_a} + |xi - log(T_a^-1 T_b)|^2_{H_b} over the correction xi of T_a.
+    Minimises |xi|^2_{H_a} + sum_i |xi - log(T_a^-1 T_i)|^2_{H_i} over the correction xi of T_a, for
+    ``(T_b, H_b)`` and any ``more`` pairs ``(T_i, H_i)``.
     """
-    d = se3_log(np.linalg.inv(T_a) @ T_b)
-    H = H_a + H_b
-    xi = np.linalg.lstsq(H, H_b @ d, rcond=None)[0]
+    H, g = np.array(H_a, dtype=np.float64), np.zeros(6)
+    T_a_inv = np.linalg.inv(T_a)
+    for T_i, H_i in ((T_b, H_b), *more):
+        H = H + H_i
+        g = g + H_i @ se3_log(T_a_inv @ T_i)
+    xi = np.linalg.lstsq(H, g, rcond=None)[0]
     return T_a @ se3_exp(xi)

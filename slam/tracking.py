@@ -119,6 +119,8 @@ class FrameToModelTracker:
         feature_keyframes: int = 0,
         feature_keyframe_angle_deg: float = 10.0,
         feature_keyframe_distance_m: float = 0.1,
+        motion_prior_weight: float = 0.0,
+        motion_prior_sigma_m: float = 0.01,
     ) -> None:
         if method not in _METHODS:
             raise InputError(f"unknown tracking method {method!r}; choose one of {', '.join(_METHODS)}")
@@ -167,6 +169,9 @@ class FrameToModelTracker:
         self.keyframe_distance_m = feature_keyframe_distance_m
         self._anchors: list[tuple[FeatureFrame, npt.NDArray[np.float64], FeatureFrame]] = []  # plain, pose, lifted
         self.max_anchors = 400
+        # the motion prior's guess as a third term of the combination (``_prior_term``)
+        self.motion_prior_weight = motion_prior_weight
+        self.motion_prior_sigma_m = motion_prior_sigma_m
         self.last_feature_estimate: FeatureEstimate | None = None
         self._worker: ThreadPoolExecutor | None = None  # the feature term runs beside the dense one
 
@@ -193,6 +198,8 @@ class FrameToModelTracker:
             cfg.feature_keyframes,
             cfg.feature_keyframe_angle_deg,
             cfg.feature_keyframe_distance_m,
+            cfg.motion_prior_weight,
+            cfg.motion_prior_sigma_m,
         )
 
     def extract_features(self, frame: RgbdFrame) -> FeatureFrame | None:
@@ -446,9 +453,10 @@ class FrameToModelTracker:
             self.last_feature_estimate = est
             if est is not None:
                 T_dense, H = T, self.feature_weight * est.information
-                T = fuse_poses(T_dense, info, T_feature, H)
+                prior = self._prior_term(T_guess)
+                T = fuse_poses(T_dense, info, T_feature, H, *prior)
                 if est is e1 and 0.0 < self._interval_s <= 0.1:
-                    T, T_feature = self._on_own_motion(T_dense, info, T_world_ref, est.T_ref_cur @ self._A_used, H, T)
+                    T, T_feature = self._on_own_motion(T_dense, info, T_world_ref, est.T_ref_cur @ self._A_used, H, T, prior)
         return TrackingResult(
             stamp_ns=stamp_ns,
             T_world_camera=T,
@@ -465,6 +473,7 @@ class FrameToModelTracker:
     def _on_own_motion(
         self, T_dense: npt.NDArray[np.float64], info: npt.NDArray[np.float64], T_world_ref: npt.NDArray[np.float64],
         C_ref: npt.NDArray[np.float64], H: npt.NDArray[np.float64], T: npt.NDArray[np.float64],
+        prior: "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]" = (),  # type: ignore[assignment]
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """The fused pose, and the feature term's, with the colour camera placed by this frame's own motion.
 
@@ -480,8 +489,26 @@ class FrameToModelTracker:
             twist = se3_log(np.linalg.inv(T_world_ref) @ T) / self._interval_s
             A = se3_exp(twist * self._offset_s)
             T_feature = T_world_ref @ C_ref @ np.linalg.inv(A)
-            T = fuse_poses(T_dense, info, T_feature, H)
+            T = fuse_poses(T_dense, info, T_feature, H, *prior)
         return T, T_feature
+
+    def _prior_term(self, T_guess: npt.NDArray[np.float64]) -> "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]":
+        """The motion prior's translation as a term of the combination of the dense and feature poses.
+
+        Each of the two is firm where the other is weak, but where both are firm in nearly the same
+        direction with a small disagreement, their information-weighted mean slides far along the
+        direction both leave free, a rotation traded for a translation (a degree and centimetres, with
+        both estimates within millimetres: docs/ACCURACY.md, fifth pass). A camera's translation
+        changes slowly from frame to frame, so the constant-velocity guess's translation holds that
+        direction; its rotation, which the hand changes fast, is left to the measurements. The
+        guess's error grows with the square of the interval; its information is weighed by
+        ``motion_prior_weight`` against theirs, which are overconfident by about as much."""
+        if self.motion_prior_weight <= 0.0:
+            return []
+        k = max(self._interval_s * 30.0, 1.0) ** 2  # intervals of 1/30 s
+        H = np.zeros((6, 6))
+        H[:3, :3] = np.eye(3) * self.motion_prior_weight / (k * self.motion_prior_sigma_m) ** 2
+        return [(np.asarray(T_guess, dtype=np.float64), H)]
 
     def _jump_too_large(self, delta: npt.NDArray[np.float64]) -> bool:
         return bool(np.linalg.norm(delta[:3, 3]) > self.max_translation_m or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg)

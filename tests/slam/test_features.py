@@ -193,3 +193,35 @@ def test_colour_is_placed_by_the_frame_own_motion_not_the_previous_interval():
     assert err_deg(T_before) > 0.01
     assert err_deg(T_after) < 0.5 * err_deg(T_before)
     assert err_deg(T_feature) < 0.5 * err_deg(T_before)
+
+
+def test_the_motion_prior_holds_the_direction_two_estimates_both_leave_free():
+    """Two estimates firm in nearly the same two directions (a rotation and the translation that
+    mimics it, at two depths), a few tenths of a millimetre apart there: their information-weighted
+    mean slides centimetres along the direction both leave free. With the constant-velocity guess's
+    translation as a third term it stays within millimetres of the truth; with estimates that agree,
+    the guess changes little."""
+    # direction 0: translation x, direction 4: rotation about y; an estimate sees their sum at its depth
+    def firm(z: float) -> np.ndarray:
+        v = np.zeros(6)
+        v[0], v[4] = 1.0, z  # t_x + z * w_y: what points at depth z tell
+        H = 1e6 * np.outer(v, v)  # about the dense term's information with 0.01 m residuals on a few thousand points
+        H[[1, 2, 3, 5], [1, 2, 3, 5]] = 1e6
+        return H
+
+    Ha, Hb = firm(1.0), firm(1.2)
+    truth = np.eye(4)
+    Ta = se3_exp([0.0003, 0, 0, 0, 0, 0])  # the dense pose, 0.3 mm off along its firm combination
+    Tb = np.eye(4)
+    slid = fuse_poses(Ta, Ha, Tb, Hb)
+    tr = FrameToModelTracker(features=FeatureOdometry(100), motion_prior_weight=50.0, motion_prior_sigma_m=0.01)
+    prior = tr._prior_term(truth)
+    held = fuse_poses(Ta, Ha, Tb, Hb, *prior)
+
+    def err_mm(T: np.ndarray) -> float:
+        return float(1e3 * np.linalg.norm((np.linalg.inv(truth) @ T)[:3, 3]))
+
+    assert err_mm(slid) > 1.0  # slid along the free direction: 1.8 mm and 0.09 deg from 0.3 mm of disagreement
+    assert err_mm(held) < 0.5 * err_mm(slid)
+    assert np.allclose(fuse_poses(Tb, Ha, Tb, Hb, *prior), Tb)  # agreeing estimates at the guess stay there
+    assert FrameToModelTracker(features=FeatureOdometry(100), motion_prior_weight=0.0)._prior_term(truth) == []
