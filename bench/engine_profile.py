@@ -80,7 +80,7 @@ def main() -> None:
     p.camera.prepare = timed("prepare", p.camera.prepare)
     pipeline_mod.downsample = timed("downsample", pipeline_mod.downsample)
     p._images = timed("to tensors", p._images)
-    m = getattr(p.map, "_tsdf", p.map)  # with submaps: the active submap's grid (the head never leaves its first)
+    m = p.map.active.tsdf if hasattr(p.map, "active") else p.map  # with submaps: the active one (the head never leaves its first)
     m.grid.ray_cast  # noqa: B018  (bound per call below)
     raw_ray_cast = m.grid.ray_cast
 

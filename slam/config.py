@@ -75,7 +75,8 @@ class TrackingConfig(_Section):
     colour_offset: bool = Field(
         True, description="place each colour image at its own capture time relative to its depth image (Kinect v1: up to "
         "20 ms apart) in the feature term: keypoints lifted along their colour rays into the depth frame, the colour "
-        "pose moved to the depth time by the velocity of the last two frames"
+        "pose moved to the depth time by the motion from the reference to the frame (once the stamps prove to be capture "
+        "times)"
     )
     motion_prior_weight: float = Field(
         50.0, ge=0,

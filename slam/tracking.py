@@ -447,13 +447,13 @@ class FrameToModelTracker:
             if T_feature is not None and self._jump_too_large(np.linalg.inv(T) @ T_feature):
                 # a gross mismatch: repeated texture fools the features, or the dense term slid along a
                 # direction the geometry leaves free (a plain wall); the one nearer the motion prior is kept
-                if self._jump_score(np.linalg.inv(T_guess) @ T_feature) < self._jump_score(delta):
+                if sum(self._jump(np.linalg.inv(T_guess) @ T_feature)) < sum(self._jump(delta)):
                     T = T_feature
                 est = None
             self.last_feature_estimate = est
             if est is not None:
                 T_dense, H = T, self.feature_weight * est.information
-                prior = self._prior_term(T_guess)
+                prior = self._prior_term(T_guess, self._interval_s)
                 T = fuse_poses(T_dense, info, T_feature, H, *prior)
                 if est is e1 and 0.0 < self._interval_s <= 0.1:
                     T, T_feature = self._on_own_motion(T_dense, info, T_world_ref, est.T_ref_cur @ self._A_used, H, T, prior)
@@ -473,7 +473,7 @@ class FrameToModelTracker:
     def _on_own_motion(
         self, T_dense: npt.NDArray[np.float64], info: npt.NDArray[np.float64], T_world_ref: npt.NDArray[np.float64],
         C_ref: npt.NDArray[np.float64], H: npt.NDArray[np.float64], T: npt.NDArray[np.float64],
-        prior: "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]" = (),  # type: ignore[assignment]
+        prior: "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]",
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """The fused pose, and the feature term's, with the colour camera placed by this frame's own motion.
 
@@ -492,7 +492,9 @@ class FrameToModelTracker:
             T = fuse_poses(T_dense, info, T_feature, H, *prior)
         return T, T_feature
 
-    def _prior_term(self, T_guess: npt.NDArray[np.float64]) -> "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]":
+    def _prior_term(
+        self, T_guess: npt.NDArray[np.float64], interval_s: float
+    ) -> "list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]":
         """The motion prior's translation as a term of the combination of the dense and feature poses.
 
         Each of the two is firm where the other is weak, but where both are firm in nearly the same
@@ -501,21 +503,21 @@ class FrameToModelTracker:
         both estimates within millimetres: docs/ACCURACY.md, fifth pass). A camera's translation
         changes slowly from frame to frame, so the constant-velocity guess's translation holds that
         direction; its rotation, which the hand changes fast, is left to the measurements. The
-        guess's error grows with the square of the interval; its information is weighed by
+        guess's error grows with the square of the interval since the reference (``interval_s``); its information is weighed by
         ``motion_prior_weight`` against theirs, which are overconfident by about as much."""
         if self.motion_prior_weight <= 0.0:
             return []
-        k = max(self._interval_s * 30.0, 1.0) ** 2  # intervals of 1/30 s
+        k = max(interval_s * 30.0, 1.0) ** 2  # intervals of 1/30 s
         H = np.zeros((6, 6))
         H[:3, :3] = np.eye(3) * self.motion_prior_weight / (k * self.motion_prior_sigma_m) ** 2
         return [(np.asarray(T_guess, dtype=np.float64), H)]
 
-    def _jump_too_large(self, delta: npt.NDArray[np.float64]) -> bool:
-        return bool(np.linalg.norm(delta[:3, 3]) > self.max_translation_m or _rotation_deg(delta[:3, :3]) > self.max_rotation_deg)
+    def _jump(self, delta: npt.NDArray[np.float64]) -> tuple[float, float]:
+        """A motion's translation and rotation, each in units of the largest jump allowed."""
+        return float(np.linalg.norm(delta[:3, 3])) / self.max_translation_m, _rotation_deg(delta[:3, :3]) / self.max_rotation_deg
 
-    def _jump_score(self, delta: npt.NDArray[np.float64]) -> float:
-        """Size of a motion in units of the largest jump allowed (translation and rotation summed)."""
-        return float(np.linalg.norm(delta[:3, 3]) / self.max_translation_m + _rotation_deg(delta[:3, :3]) / self.max_rotation_deg)
+    def _jump_too_large(self, delta: npt.NDArray[np.float64]) -> bool:
+        return max(self._jump(delta)) > 1.0
 
     def _lost(self, stamp_ns: int, T_guess: np.ndarray, t0: float, fitness: float = 0.0, rmse: float = 0.0) -> TrackingResult:
         return TrackingResult(

@@ -185,7 +185,7 @@ def test_colour_is_placed_by_the_frame_own_motion_not_the_previous_interval():
     tr = FrameToModelTracker(features=FeatureOdometry(100))
     tr._interval_s, tr._offset_s = dt, offset
     T_before = fuse_poses(D_true, info_dense, C_true @ np.linalg.inv(A_prev), info_feat)
-    T_after, T_feature = tr._on_own_motion(D_true, info_dense, np.eye(4), C_true, info_feat, T_before)
+    T_after, T_feature = tr._on_own_motion(D_true, info_dense, np.eye(4), C_true, info_feat, T_before, [])
 
     def err_deg(T: np.ndarray) -> float:
         return float(np.degrees(np.linalg.norm(se3_log(np.linalg.inv(D_true) @ T)[3:])))
@@ -215,7 +215,7 @@ def test_the_motion_prior_holds_the_direction_two_estimates_both_leave_free():
     Tb = np.eye(4)
     slid = fuse_poses(Ta, Ha, Tb, Hb)
     tr = FrameToModelTracker(features=FeatureOdometry(100), motion_prior_weight=50.0, motion_prior_sigma_m=0.01)
-    prior = tr._prior_term(truth)
+    prior = tr._prior_term(truth, 1 / 30)
     held = fuse_poses(Ta, Ha, Tb, Hb, *prior)
 
     def err_mm(T: np.ndarray) -> float:
@@ -224,4 +224,4 @@ def test_the_motion_prior_holds_the_direction_two_estimates_both_leave_free():
     assert err_mm(slid) > 1.0  # slid along the free direction: 1.8 mm and 0.09 deg from 0.3 mm of disagreement
     assert err_mm(held) < 0.5 * err_mm(slid)
     assert np.allclose(fuse_poses(Tb, Ha, Tb, Hb, *prior), Tb)  # agreeing estimates at the guess stay there
-    assert FrameToModelTracker(features=FeatureOdometry(100), motion_prior_weight=0.0)._prior_term(truth) == []
+    assert FrameToModelTracker(features=FeatureOdometry(100), motion_prior_weight=0.0)._prior_term(truth, 1 / 30) == []
