@@ -84,7 +84,7 @@ CONFIGS = {
 def suite_sequences(seconds: float, long: bool = False, only: list[str] | None = None) -> list[Path]:
     """The real head and the replays (rendered once, kept under the ignored bench/results/tmp);
     ``only``: those of these names (none rendered that is not asked for)."""
-    from drivers.sim.handheld import write_handheld
+    from drivers.sim.handheld import is_current_replay, write_handheld
 
     if only:
         known = ["tum_fr1_rpy_head"] + [f"{w}_{m}_{'whole' if long else f'{seconds:g}s'}" for w in ("lab", "corridor") for m in ("rpy", "xyz")]
@@ -101,7 +101,7 @@ def suite_sequences(seconds: float, long: bool = False, only: list[str] | None =
                 out = ROOT / "bench" / "results" / "tmp" / "suite" / f"{world}_{name}_whole"
                 if not wanted(out.name):
                     continue
-                if not (out / "groundtruth.txt").is_file():
+                if not is_current_replay(out):
                     print(f"rendering {out.name}", flush=True)
                     write_handheld(world, gt, out, camera="kinect1", seed=1, stamps=stamps, overwrite=True)
                 seqs.append(out)
@@ -112,7 +112,7 @@ def suite_sequences(seconds: float, long: bool = False, only: list[str] | None =
             out = ROOT / "bench" / "results" / "tmp" / "suite" / f"{world}_{name}_{seconds:g}s"
             if not wanted(out.name):
                 continue
-            if not (out / "groundtruth.txt").is_file():
+            if not is_current_replay(out):
                 print(f"rendering {out.name}", flush=True)
                 write_handheld(world, gt, out, camera="kinect1", seed=1, duration_s=seconds, overwrite=True)
             seqs.append(out)

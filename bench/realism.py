@@ -56,7 +56,7 @@ def map_folder(data: Path, out: Path, extra: list[str]) -> dict:
 
 
 def main() -> None:
-    from drivers.sim.handheld import write_handheld
+    from drivers.sim.handheld import is_current_replay, write_handheld
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=1)
@@ -75,7 +75,7 @@ def main() -> None:
         if wanted and i not in wanted:
             continue
         sim = tmp / f"replay_{i}"
-        if not (sim / "groundtruth.txt").is_file():
+        if not is_current_replay(sim):
             stamps = [HEAD / "rgb.txt", HEAD / "depth.txt"] if real_stamps else None
             write_handheld("lab", HEAD / "groundtruth.txt", sim, camera="kinect1", seed=a.seed, stamps=stamps, realism=realism,
                            overwrite=True)

@@ -1,7 +1,7 @@
 """A hand-held camera in a simulated world that follows a given real trajectory.
 
 The real motion of a TUM recording (its ground truth, e.g. freiburg1_rpy or freiburg1_xyz)
-is replayed from the world's usual start, camera at hand height, with the chosen depth
+is replayed where a person holding the camera would stand in the world (``placement``), with the chosen depth
 camera's noise (Kinect v1: structured light, sigma growing with z squared) and the timing of
 a real sensor: frames every 1/fps s with jitter of a few milliseconds, each rendered at the
 pose of its own capture time. The folder is a TUM RGB-D folder (``rgb/``, ``depth/``,
@@ -33,7 +33,15 @@ from drivers.sim.worlds import make_world
 from slam.trajectory_io import Trajectory, TrajectoryFormatError, parse_stamp_ns, read_tum
 
 TUM_DEPTH_SCALE = 5000.0
-HAND_HEIGHT_M = 1.3  # the camera's height above the floor at the start
+HAND_HEIGHT_M = 1.3  # the camera's height above the floor at the start of a trajectory without a floor frame
+# where a person holding the camera stands in each world: (x, y, the direction faced in rad). In the
+# lab: 0.4 m in front of the middle of the table by the north shelves, facing it (the table top 0.75 m high,
+# boxes on it, the shelves behind): what a real hand-held recording at a desk sees. Other worlds: the
+# robot's start (``start_pose``).
+HAND_STANDS: dict[str, tuple[float, float, float]] = {"lab": (2.0, 4.0, np.pi / 2)}
+# what a replay folder was rendered by: raised whenever the same command renders different images
+# (2: floor-frame trajectories placed at the hand stand), so kept replays are rendered again
+REPLAY_VERSION = 2
 TIMING_JITTER_S = 0.002  # std of a frame's capture time about its nominal 1/fps slot
 
 
@@ -62,10 +70,49 @@ def poses_at(traj: Trajectory, times_s: npt.NDArray[np.float64]) -> npt.NDArray[
     return out
 
 
+def is_current_replay(folder: str | Path) -> bool:
+    """Whether ``folder`` holds a hand-held replay rendered by this version of the simulator."""
+    try:
+        return json.loads((Path(folder) / "sim.json").read_text())["handheld"].get("version") == REPLAY_VERSION
+    except (OSError, ValueError, KeyError, AttributeError):
+        return False
+
+
+def upright(T_first: npt.NDArray[np.float64]) -> bool:
+    """Whether a trajectory's frame has z up with the floor at z = 0, as TUM's motion-capture frame
+    and ROS's conventions do: its first camera's image-down axis points downward and the camera is
+    at a height a hand holds it at (0.3-2.5 m)."""
+    return bool(T_first[2, 1] < -0.1 and 0.3 <= T_first[2, 3] <= 2.5)
+
+
+def placement(world_name: str, T_first: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], str]:
+    """T_world_traj: where the replay puts a trajectory whose first pose is ``T_first``, and how.
+
+    A trajectory in a floor frame (``upright``) keeps its attitude to gravity and its height: it is
+    only turned about the vertical and moved along the floor, so that its first camera stands at
+    the world's hand stand (``HAND_STANDS``) facing that way, looking down at what is in front of it
+    as the real camera looked down at its desk (the real freiburg1 cameras are pitched 25-50 deg
+    down from 1.3-1.9 m). Other frames start level at hand height at the world's start."""
+    if not upright(T_first):
+        return start_pose(world_name) @ np.linalg.inv(T_first), "level"
+    x, y, yaw = HAND_STANDS.get(world_name, _robot_start(world_name))
+    view = T_first[:3, 2]  # the optical axis; a camera looking straight down faces its image top
+    ahead = view[:2] if np.hypot(*view[:2]) > 0.1 else -T_first[:2, 1]
+    turn = yaw - float(np.arctan2(ahead[1], ahead[0]))
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", turn).as_matrix()
+    T[:2, 3] = np.array([x, y]) - T[:2, :2] @ T_first[:2, 3]
+    return T, "upright"
+
+
+def _robot_start(world_name: str) -> tuple[float, float, float]:
+    return script_for(world_name, RobotConfig()).start_xy_yaw
+
+
 def start_pose(world_name: str) -> npt.NDArray[np.float64]:
     """T_world_camera where the replay starts: the world's usual start, camera level at hand height."""
     robot = RobotConfig()
-    x, y, yaw = script_for(world_name, robot).start_xy_yaw
+    x, y, yaw = _robot_start(world_name)
     T_world_base = np.eye(4)
     T_world_base[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
     T_world_base[:3, 3] = [x, y, 0.0]
@@ -163,7 +210,7 @@ def write_handheld(
             depth_st = [s for s in depth_st if s[1] <= last]
         span = (max(colour_st[-1][1], depth_st[-1][1]) - t_first_ns) / 1e9
     track = PoseTrack((traj.stamps_ns - t0_ns) / 1e9, traj.poses)
-    T_anchor = start_pose(world_name) @ np.linalg.inv(track.at([(t_first_ns - t0_ns) / 1e9])[0])
+    T_anchor, placed = placement(world_name, track.at([(t_first_ns - t0_ns) / 1e9])[0])
 
     def pose_at(times_ns: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """(N, 4, 4) camera poses in the world at absolute stamps."""
@@ -226,9 +273,11 @@ def write_handheld(
     angles = [Rotation.from_matrix(T_world[i][:3, :3].T @ T_world[i + 1][:3, :3]).magnitude() for i in range(n - 1)]
     summary = HandheldSummary(out, n, float(span), float(steps.sum()), float(np.degrees(np.sum(angles))))
     (out / "sim.json").write_text(json.dumps({
-        "handheld": {"world": world_name, "camera": cam.name, "seed": seed, "fps": fps, "scale": scale,
+        "handheld": {"version": REPLAY_VERSION, "world": world_name, "camera": cam.name, "seed": seed, "fps": fps, "scale": scale,
                      "trajectory": str(trajectory) if not isinstance(trajectory, Trajectory) else "<in memory>",
-                     "timing_jitter_s": None if stamps is not None else TIMING_JITTER_S, "hand_height_m": HAND_HEIGHT_M,
+                     "timing_jitter_s": None if stamps is not None else TIMING_JITTER_S, "placement": placed,
+                     "hand_stand": list(HAND_STANDS.get(world_name, _robot_start(world_name))) if placed == "upright" else None,
+                     "hand_height_m": HAND_HEIGHT_M if placed == "level" else None,
                      "stamps": None if stamps is None else [str(p) for p in stamps], "realism": asdict(realism)},
         "frames": n, "duration_s": span, "path_length_m": summary.path_length_m, "rotation_deg": summary.rotation_deg,
     }, indent=2))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,48 @@ def test_disparity_quantisation_gives_kinect_v1_depth_steps():
     # z^2 / (f b) / 8 at 1 m: 2.9 mm (Khoshelham and Elberink 2012)
     assert 0.0025 < float(np.median(steps)) < 0.0032
     assert quantise_disparity(np.zeros((1, 3), np.float32), KINECT1).max() == 0.0
+
+
+def test_a_replay_in_a_floor_frame_keeps_its_attitude_to_gravity_and_stands_at_the_world_hand_stand(tmp_path):
+    """TUM's ground truth is in a floor frame (z up): the replay keeps the real camera's height and
+    its tilt to the floor, so it looks down at the lab's table as the real camera looked down at its
+    desk, instead of level at a wall 2.5 m away."""
+    from drivers.sim.handheld import HAND_STANDS, placement
+
+    gt_path = dataset("tum_fr1_rpy_head") / "groundtruth.txt"
+    real0 = read_tum(gt_path).poses[0]
+    T, how = placement("lab", real0)
+    sim0 = T @ real0
+    assert how == "upright"
+    np.testing.assert_allclose(sim0[:2, 3], HAND_STANDS["lab"][:2], atol=1e-9)
+    assert sim0[2, 3] == pytest.approx(real0[2, 3], abs=1e-9)  # the real height above the floor
+    np.testing.assert_allclose(sim0[2, :3], real0[2, :3], atol=1e-9)  # each camera axis's tilt to the vertical
+    assert sim0[2, 2] < -0.4  # pitched down, as the real camera
+    ahead = sim0[:2, 2] / np.linalg.norm(sim0[:2, 2])
+    np.testing.assert_allclose(ahead, [np.cos(HAND_STANDS["lab"][2]), np.sin(HAND_STANDS["lab"][2])], atol=1e-9)
+    write_handheld("lab", gt_path, tmp_path / "hh", camera="kinect1", seed=1, fps=30, scale=0.25, duration_s=0.3)
+    depth = np.asarray(next(iter(TumFolderSource.open(tmp_path / "hh"))).depth) / 5000.0
+    assert 0.8 < np.median(depth[depth > 0]) < 2.2  # the table and the shelves, not the far wall
+
+
+def test_a_trajectory_without_a_floor_frame_starts_level_at_hand_height():
+    from drivers.sim.handheld import HAND_HEIGHT_M, placement, start_pose
+
+    T_first = np.eye(4)  # a camera frame (y down), as a visual odometry writes its own trajectory
+    T, how = placement("lab", T_first)
+    assert how == "level"
+    np.testing.assert_allclose(T @ T_first, start_pose("lab"))
+    assert (T @ T_first)[2, 3] == HAND_HEIGHT_M
+
+
+def test_a_replay_rendered_by_an_older_simulator_is_not_taken_as_current(tmp_path):
+    from drivers.sim.handheld import is_current_replay
+
+    gt_path = dataset("tum_fr1_rpy_head") / "groundtruth.txt"
+    write_handheld("lab", gt_path, tmp_path / "hh", camera="kinect1", seed=1, fps=30, scale=0.25, duration_s=0.1)
+    assert is_current_replay(tmp_path / "hh")
+    meta = tmp_path / "hh" / "sim.json"
+    old = json.loads(meta.read_text())
+    del old["handheld"]["version"]
+    meta.write_text(json.dumps(old))
+    assert not is_current_replay(tmp_path / "hh") and not is_current_replay(tmp_path / "missing")
