@@ -276,11 +276,13 @@ def write_readme_table(table: list[dict], cmd: str, source: str) -> None:
     text = readme.read_text()
     if README_BEGIN not in text or README_END not in text:
         raise SystemExit(f"README.md has no engine-table markers ({README_BEGIN!r} ... {README_END!r}); add them where the table goes")
-    rows = ["| sequence | configuration | ATE RMSE (m) | RPE / frame (mm, deg) | fps / Open3D's loop | lost |", "|---|---|---:|---:|---:|---:|"]
+    anchored = any(t["fps_ratio"] is not None for t in table)  # without the anchor's runs, no fps column
+    rows = ["| sequence | configuration | ATE RMSE (m) | worst run | RPE / frame (mm, deg) |" + (" fps / Open3D's loop |" if anchored else "") + " lost |",
+            "|---|---|---:|---:|---:|" + ("---:|" if anchored else "") + "---:|"]
     for t in table:
         rpe_cell = "" if t["rpe_frame_mm"] is None else f"{t['rpe_frame_mm']:.2f}, {t['rpe_frame_deg']:.3f}"
-        rows.append(f"| {t['data']} | {t['config']} | {_cell(t['ate_rmse_m'], '.4f')} | {rpe_cell} | "
-                    f"{_cell(t['fps_ratio'], '.2f')} | {_cell(t['lost_frames'], 'd')} |")
+        rows.append(f"| {t['data']} | {t['config']} | {_cell(t['ate_rmse_m'], '.4f')} | {_cell(t['ate_rmse_max_m'], '.4f')} | {rpe_cell} | "
+                    + (f"{_cell(t['fps_ratio'], '.2f')} | " if anchored else "") + f"{_cell(t['lost_frames'], 'd')} |")
     rows += ["", f"From `{cmd}` ([{Path(source).name}]({source})); the still camera is each sequence's trivial baseline."]
     head, rest = text.split(README_BEGIN, 1)
     _, tail = rest.split(README_END, 1)

@@ -9,8 +9,9 @@ motion in the lab (Kinect v1) with the sensor's realism terms added one after th
 capture times of colour and depth (the head's rgb.txt and depth.txt); the colour camera's rolling
 shutter; its motion blur; disparity quantisation; spatially correlated depth error (all of them:
 the defaults of ``fusemap simulate ... --camera kinect1``). Each row: per-frame RPE (translation,
-rotation; delta one frame, as ``evo_rpe``), ATE and the translation RPE as a multiple of the real
-head's. Replays are rendered once into bench/results/tmp/realism (delete to re-render).
+rotation; delta one frame, as ``evo_rpe``), ATE, the translation RPE as a multiple of the real
+head's, and the depth the camera sees (the median over every tenth depth image of its valid
+pixels' median: the replay should look at things as near as the real camera did). Replays are rendered once into bench/results/tmp/realism (delete to re-render).
 ``--docs`` rewrites the table in docs/ACCURACY.md between its markers.
 """
 
@@ -46,6 +47,20 @@ TERMS = [  # (row label, realism, real stamps)
 DOCS_BEGIN, DOCS_END = "<!-- realism table: written by bench/realism.py --docs -->", "<!-- end of realism table -->"
 
 
+def depth_seen_m(data: Path, every: int = 10) -> float:
+    """The median over every ``every``-th depth image of a TUM folder of its valid pixels' median depth (m)."""
+    import cv2
+    import numpy as np
+
+    names = [ln.split()[1] for ln in (data / "depth.txt").read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    medians = []
+    for name in names[::every]:
+        z = cv2.imread(str(data / name), cv2.IMREAD_UNCHANGED)
+        if z is not None and (z > 0).any():
+            medians.append(float(np.median(z[z > 0])) / 5000.0)
+    return float(np.median(medians)) if medians else float("nan")
+
+
 def map_folder(data: Path, out: Path, extra: list[str]) -> dict:
     cmd = [sys.executable, "-m", "app.cli", "map", str(data), "--out", str(out), "--no-mesh", *extra]
     subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -68,7 +83,7 @@ def main() -> None:
     tmp.mkdir(parents=True, exist_ok=True)
     rows = []
     real = map_folder(HEAD, tmp / "map_real", [])
-    rows.append({"row": "tum_fr1_rpy_head (real)", **real, "ratio": 1.0})
+    rows.append({"row": "tum_fr1_rpy_head (real)", **real, "ratio": 1.0, "depth_m": depth_seen_m(HEAD)})
     print(f"real head: RPE {real['rpe_mm']:.2f} mm {real['rpe_deg']:.3f} deg, ATE {real['ate_m']:.4f} m", flush=True)
     wanted = {int(x) for x in a.rows.split(",") if x}
     for i, (label, realism, real_stamps) in enumerate(TERMS):
@@ -80,14 +95,14 @@ def main() -> None:
             write_handheld("lab", HEAD / "groundtruth.txt", sim, camera="kinect1", seed=a.seed, stamps=stamps, realism=realism,
                            overwrite=True)
         r = map_folder(sim, tmp / f"map_{i}", [])
-        rows.append({"row": label, **r, "ratio": r["rpe_mm"] / real["rpe_mm"]})
+        rows.append({"row": label, **r, "ratio": r["rpe_mm"] / real["rpe_mm"], "depth_m": depth_seen_m(sim)})
         print(f"{label}: RPE {r['rpe_mm']:.2f} mm {r['rpe_deg']:.3f} deg, ATE {r['ate_m']:.4f} m, x{rows[-1]['ratio']:.2f}", flush=True)
     out = Path(a.out)
     (out / "realism.json").write_text(json.dumps({"seed": a.seed, "rows": rows}, indent=2))
-    lines = ["| sequence | RPE / frame (mm) | RPE / frame (deg) | ATE RMSE (m) | translation RPE / real | lost |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| sequence | RPE / frame (mm) | RPE / frame (deg) | ATE RMSE (m) | translation RPE / real | lost | depth seen (m) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        lines.append(f"| {r['row']} | {r['rpe_mm']:.2f} | {r['rpe_deg']:.3f} | {r['ate_m']:.4f} | {r['ratio']:.2f} | {r['lost']} |")
+        lines.append(f"| {r['row']} | {r['rpe_mm']:.2f} | {r['rpe_deg']:.3f} | {r['ate_m']:.4f} | {r['ratio']:.2f} | {r['lost']} | {r['depth_m']:.2f} |")
     lines += ["", f"Produced by `python bench/realism.py --seed {a.seed}` (`fusemap map` defaults; replays: "
               "`fusemap simulate lab --trajectory HEAD/groundtruth.txt --camera kinect1`, each term added to the row above)."]
     (out / "realism.md").write_text("# The replay of tum_fr1_rpy_head's motion against the real head, per realism term\n\n"

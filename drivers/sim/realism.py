@@ -25,10 +25,12 @@ Kinect v1 defaults and where they come from:
   (sub-pixel disparity in 1/8 px, IR focal length about 580 px, base line about 7.5 cm).
 * ``readout_s`` 15 ms, ``exposure_s`` 3 ms: the colour camera is a rolling-shutter CMOS (Aptina
   MT9M112) whose read-out and auto-exposure times are not published; at 30 frames a second both
-  are bounded by the 33 ms frame time. The values were chosen against the real head
-  (``bench/realism.py``): with 25 ms and 5 ms the replay of tum_fr1_rpy_head's motion at its real
-  stamps gave 1.65x the real head's per-frame RPE (9.6 against 5.8 mm); with 15 ms of exposure ORB
-  no longer matches the blurred procedural textures at all. Calibrated, within the physical bounds.
+  are bounded by the 33 ms frame time. The values were chosen within those bounds against the
+  real head (``bench/realism.py``; with 15 ms of exposure ORB no longer matches the blurred
+  procedural textures at all). With the replay placed as the real camera was held (looking down
+  at the lab's table, ``drivers.sim.handheld.placement``), the replay of tum_fr1_rpy_head's motion
+  at its real stamps with every term on gives 0.86-0.88x the real head's per-frame translation
+  RPE (4.76 against 5.45 mm; docs/ACCURACY.md, sixth pass).
 * ``correlated_px``: the 9x9 correlation window of the PrimeSense block matcher (Khoshelham and
   Elberink, ibid.; Smisek et al., "3D with Kinect", ICCV workshops 2011).
 """
