@@ -83,7 +83,9 @@ def simulate(
             console.print(f"[red]simulate failed:[/red] {e}")
             raise typer.Exit(1) from e
         console.print(f"wrote {hs.path}: {hs.n_frames} frames, {hs.duration_s:.1f} s, camera path {hs.path_length_m:.2f} m, "
-                      f"rotation {hs.rotation_deg:.0f} deg")
+                      f"rotation {hs.rotation_deg:.0f} deg, "
+                      + ("held as recorded (height and tilt to the floor) at the world's hand stand" if hs.placement == "upright"
+                         else "started level at hand height (the trajectory has no floor frame)"))
         return
     try:
         cfg = SimConfig(

@@ -52,6 +52,7 @@ class HandheldSummary:
     duration_s: float
     path_length_m: float
     rotation_deg: float
+    placement: str = "level"  # "upright": a floor-frame trajectory at the world's hand stand (``placement``)
 
 
 def poses_at(traj: Trajectory, times_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -271,7 +272,7 @@ def write_handheld(
         "depth_scale": TUM_DEPTH_SCALE}}, sort_keys=False))
     steps = np.linalg.norm(np.diff(T_world[:, :3, 3], axis=0), axis=1)
     angles = [Rotation.from_matrix(T_world[i][:3, :3].T @ T_world[i + 1][:3, :3]).magnitude() for i in range(n - 1)]
-    summary = HandheldSummary(out, n, float(span), float(steps.sum()), float(np.degrees(np.sum(angles))))
+    summary = HandheldSummary(out, n, float(span), float(steps.sum()), float(np.degrees(np.sum(angles))), placed)
     (out / "sim.json").write_text(json.dumps({
         "handheld": {"version": REPLAY_VERSION, "world": world_name, "camera": cam.name, "seed": seed, "fps": fps, "scale": scale,
                      "trajectory": str(trajectory) if not isinstance(trajectory, Trajectory) else "<in memory>",
