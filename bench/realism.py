@@ -12,7 +12,7 @@ the defaults of ``fusemap simulate ... --camera kinect1``). Each row: per-frame 
 rotation; delta one frame, as ``evo_rpe``), ATE, the translation RPE as a multiple of the real
 head's, and the depth the camera sees (the median over every tenth depth image of its valid
 pixels' median: the replay should look at things as near as the real camera did). Replays are rendered once into bench/results/tmp/realism (delete to re-render).
-``--docs`` rewrites the table in docs/ACCURACY.md between its markers.
+``--docs`` rewrites the table in docs/ACCURACY.md and the README between their markers.
 """
 
 from __future__ import annotations
@@ -109,14 +109,18 @@ def main() -> None:
                                     + "\n".join(lines) + "\n")
     print("\n".join(lines))
     if a.docs:
-        doc = ROOT / "docs" / "ACCURACY.md"
-        text = doc.read_text()
-        if DOCS_BEGIN not in text or DOCS_END not in text:
-            raise SystemExit(f"docs/ACCURACY.md has no realism-table markers ({DOCS_BEGIN!r} ... {DOCS_END!r})")
-        head, rest = text.split(DOCS_BEGIN, 1)
-        _, tail = rest.split(DOCS_END, 1)
-        doc.write_text(head + DOCS_BEGIN + "\n" + "\n".join(lines) + "\n" + DOCS_END + tail)
+        for doc in (ROOT / "docs" / "ACCURACY.md", ROOT / "README.md"):
+            write_between_markers(doc, lines)
 
+
+def write_between_markers(doc: Path, lines: list[str]) -> None:
+    """The realism table into ``doc`` between its two markers."""
+    text = doc.read_text()
+    if DOCS_BEGIN not in text or DOCS_END not in text:
+        raise SystemExit(f"{doc.name} has no realism-table markers ({DOCS_BEGIN!r} ... {DOCS_END!r})")
+    head, rest = text.split(DOCS_BEGIN, 1)
+    _, tail = rest.split(DOCS_END, 1)
+    doc.write_text(head + DOCS_BEGIN + "\n" + "\n".join(lines) + "\n" + DOCS_END + tail)
 
 if __name__ == "__main__":
     main()
