@@ -47,6 +47,9 @@ sys.path.insert(0, str(ROOT))
 from slam.evaluation import ate, rpe, still_camera  # noqa: E402
 from slam.trajectory_io import read_tum  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "bench"))
+from doc_tables import write_between_markers  # noqa: E402
+
 DATA = Path(os.environ.get("FUSEMAP_DATA", ROOT.parent / "shared" / "data"))
 DEFAULT_DATA = DATA / "tum_fr1_rpy_head"
 ANCHOR = "open3d loop (anchor)"
@@ -236,15 +239,11 @@ def main() -> None:
     if a.readme:
         write_readme_table(table, f"{cmd} --device {a.device} --repeat {a.repeat} --readme", f"bench/results/{stem}.md")
     if a.docs:
-        doc = ROOT / "docs" / "ACCURACY.md"
-        text = doc.read_text()
-        if DOCS_BEGIN not in text or DOCS_END not in text:
-            raise SystemExit(f"docs/ACCURACY.md has no suite-table markers ({DOCS_BEGIN!r} ... {DOCS_END!r})")
-        head, rest = text.split(DOCS_BEGIN, 1)
-        _, tail = rest.split(DOCS_END, 1)
         body = [ln for ln in lines[2:] if not ln.startswith("Produced by")]
-        doc.write_text(head + DOCS_BEGIN + "\n" + "\n".join(body) + f"\n\nProduced by `{cmd} --device {a.device} --repeat {a.repeat} --docs`.\n"
-                       + DOCS_END + tail)
+        while body and not body[-1]:
+            body.pop()
+        write_between_markers(ROOT / "docs" / "ACCURACY.md", DOCS_BEGIN, DOCS_END,
+                              [*body, "", f"Produced by `{cmd} --device {a.device} --repeat {a.repeat} --docs`."])
 
 
 DOCS_BEGIN, DOCS_END = "<!-- suite table: written by bench/engine.py --suite --long --docs -->", "<!-- end of suite table -->"
@@ -272,10 +271,6 @@ README_BEGIN, README_END = "<!-- engine table: written by bench/engine.py --read
 
 def write_readme_table(table: list[dict], cmd: str, source: str) -> None:
     """The README's engine table (between its two markers) from this run's rows."""
-    readme = ROOT / "README.md"
-    text = readme.read_text()
-    if README_BEGIN not in text or README_END not in text:
-        raise SystemExit(f"README.md has no engine-table markers ({README_BEGIN!r} ... {README_END!r}); add them where the table goes")
     anchored = any(t["fps_ratio"] is not None for t in table)  # without the anchor's runs, no fps column
     rows = ["| sequence | configuration | ATE RMSE (m) | worst run | RPE / frame (mm, deg) |" + (" fps / Open3D's loop |" if anchored else "") + " lost |",
             "|---|---|---:|---:|---:|" + ("---:|" if anchored else "") + "---:|"]
@@ -284,9 +279,8 @@ def write_readme_table(table: list[dict], cmd: str, source: str) -> None:
         rows.append(f"| {t['data']} | {t['config']} | {_cell(t['ate_rmse_m'], '.4f')} | {_cell(t['ate_rmse_max_m'], '.4f')} | {rpe_cell} | "
                     + (f"{_cell(t['fps_ratio'], '.2f')} | " if anchored else "") + f"{_cell(t['lost_frames'], 'd')} |")
     rows += ["", f"From `{cmd}` ([{Path(source).name}]({source})); the still camera is each sequence's trivial baseline."]
-    head, rest = text.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
-    readme.write_text(head + README_BEGIN + "\n" + "\n".join(rows) + "\n" + README_END + tail)
+    readme = ROOT / "README.md"
+    write_between_markers(readme, README_BEGIN, README_END, rows)
     print(f"wrote the engine table into {readme}")
 
 

@@ -31,6 +31,9 @@ from drivers.sim.realism import KINECT1, NONE  # noqa: E402
 from slam.evaluation import ate, rpe  # noqa: E402
 from slam.trajectory_io import read_tum  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "bench"))
+from doc_tables import write_between_markers  # noqa: E402
+
 DATA = Path(os.environ.get("FUSEMAP_DATA", ROOT.parent / "shared" / "data"))
 HEAD = DATA / "tum_fr1_rpy_head"
 
@@ -52,12 +55,14 @@ def depth_seen_m(data: Path, every: int = 10) -> float:
     import cv2
     import numpy as np
 
+    from drivers.sim.handheld import TUM_DEPTH_SCALE
+
     names = [ln.split()[1] for ln in (data / "depth.txt").read_text().splitlines() if ln.strip() and not ln.startswith("#")]
     medians = []
     for name in names[::every]:
         z = cv2.imread(str(data / name), cv2.IMREAD_UNCHANGED)
         if z is not None and (z > 0).any():
-            medians.append(float(np.median(z[z > 0])) / 5000.0)
+            medians.append(float(np.median(z[z > 0])) / TUM_DEPTH_SCALE)
     return float(np.median(medians)) if medians else float("nan")
 
 
@@ -110,17 +115,8 @@ def main() -> None:
     print("\n".join(lines))
     if a.docs:
         for doc in (ROOT / "docs" / "ACCURACY.md", ROOT / "README.md"):
-            write_between_markers(doc, lines)
+            write_between_markers(doc, DOCS_BEGIN, DOCS_END, lines)
 
-
-def write_between_markers(doc: Path, lines: list[str]) -> None:
-    """The realism table into ``doc`` between its two markers."""
-    text = doc.read_text()
-    if DOCS_BEGIN not in text or DOCS_END not in text:
-        raise SystemExit(f"{doc.name} has no realism-table markers ({DOCS_BEGIN!r} ... {DOCS_END!r})")
-    head, rest = text.split(DOCS_BEGIN, 1)
-    _, tail = rest.split(DOCS_END, 1)
-    doc.write_text(head + DOCS_BEGIN + "\n" + "\n".join(lines) + "\n" + DOCS_END + tail)
 
 if __name__ == "__main__":
     main()

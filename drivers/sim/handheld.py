@@ -52,7 +52,7 @@ class HandheldSummary:
     duration_s: float
     path_length_m: float
     rotation_deg: float
-    placement: str = "level"  # "upright": a floor-frame trajectory at the world's hand stand (``placement``)
+    placement: str  # "upright": a floor-frame trajectory at the world's hand stand; "level" (``placement``)
 
 
 def poses_at(traj: Trajectory, times_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -96,7 +96,7 @@ def placement(world_name: str, T_first: npt.NDArray[np.float64]) -> tuple[npt.ND
     down from 1.3-1.9 m). Other frames start level at hand height at the world's start."""
     if not upright(T_first):
         return start_pose(world_name) @ np.linalg.inv(T_first), "level"
-    x, y, yaw = HAND_STANDS.get(world_name, _robot_start(world_name))
+    x, y, yaw = hand_stand(world_name)
     view = T_first[:3, 2]  # the optical axis; a camera looking straight down faces its image top
     ahead = view[:2] if np.hypot(*view[:2]) > 0.1 else -T_first[:2, 1]
     turn = yaw - float(np.arctan2(ahead[1], ahead[0]))
@@ -104,6 +104,11 @@ def placement(world_name: str, T_first: npt.NDArray[np.float64]) -> tuple[npt.ND
     T[:3, :3] = Rotation.from_euler("z", turn).as_matrix()
     T[:2, 3] = np.array([x, y]) - T[:2, :2] @ T_first[:2, 3]
     return T, "upright"
+
+
+def hand_stand(world_name: str) -> tuple[float, float, float]:
+    """(x, y, direction faced) where a person holding the camera stands: ``HAND_STANDS``, else the robot's start."""
+    return HAND_STANDS.get(world_name) or _robot_start(world_name)
 
 
 def _robot_start(world_name: str) -> tuple[float, float, float]:
@@ -277,7 +282,7 @@ def write_handheld(
         "handheld": {"version": REPLAY_VERSION, "world": world_name, "camera": cam.name, "seed": seed, "fps": fps, "scale": scale,
                      "trajectory": str(trajectory) if not isinstance(trajectory, Trajectory) else "<in memory>",
                      "timing_jitter_s": None if stamps is not None else TIMING_JITTER_S, "placement": placed,
-                     "hand_stand": list(HAND_STANDS.get(world_name, _robot_start(world_name))) if placed == "upright" else None,
+                     "hand_stand": list(hand_stand(world_name)) if placed == "upright" else None,
                      "hand_height_m": HAND_HEIGHT_M if placed == "level" else None,
                      "stamps": None if stamps is None else [str(p) for p in stamps], "realism": asdict(realism)},
         "frames": n, "duration_s": span, "path_length_m": summary.path_length_m, "rotation_deg": summary.rotation_deg,
