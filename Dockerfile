@@ -36,9 +36,11 @@ RUN apt-get update \
  && apt-get purge -y software-properties-common && apt-get autoremove -y \
  && rm -rf /var/lib/apt/lists/*
 COPY --from=build /opt/venv /opt/venv
-ENV PATH=/opt/venv/bin:$PATH FUSEMAP_DEVICE=auto FUSEMAP_DATA_DIR=/data
+# TMPDIR: scratch on the data volume, not in the container's layer (a long session's submaps beyond
+# loop_closure.memory_budget_mb go there, hundreds of MB each, removed when its run ends)
+ENV PATH=/opt/venv/bin:$PATH FUSEMAP_DEVICE=auto FUSEMAP_DATA_DIR=/data TMPDIR=/data/tmp
 RUN python -c "import open3d, slam, drivers, app, web" \
- && useradd --create-home --uid 1000 fusemap && mkdir -p /data && chown fusemap /data
+ && useradd --create-home --uid 1000 fusemap && mkdir -p /data/tmp && chown -R fusemap /data
 USER 1000
 VOLUME ["/data"]
 # 8000: REST API, events, ingest, the operator page and the live 3D view (/viewer/, behind the token);

@@ -83,16 +83,19 @@ def run_mapping(
     (out_dir / "config.yaml").write_text(settings.to_yaml())
     t_wall = time.perf_counter()
     try:
-        # external poses (a log's Odometry or PoseStamped topics) reach the prior as the service's sessions do
-        poses = source.poses() if hasattr(source, "poses") else ()
-        result = pipeline.run(source, source.wheel_ticks(), source.imu(), poses, on_frame)
-    except SlamError as e:
-        # keep what was mapped before the failure: its trajectory and a summary saying why it stopped
-        write_failure(out_dir, fusion, pipeline.last_result or PipelineResult(), str(e))
-        raise
-    return write_results(run, result, out_dir, source_name=str(getattr(source, "root", source.name)),
-                         groundtruth=source.groundtruth(), wall_seconds=time.perf_counter() - t_wall,
-                         write_mesh=write_mesh, write_map=write_map, write_grid=write_grid)
+        try:
+            # external poses (a log's Odometry or PoseStamped topics) reach the prior as the service's sessions do
+            poses = source.poses() if hasattr(source, "poses") else ()
+            result = pipeline.run(source, source.wheel_ticks(), source.imu(), poses, on_frame)
+        except SlamError as e:
+            # keep what was mapped before the failure: its trajectory and a summary saying why it stopped
+            write_failure(out_dir, fusion, pipeline.last_result or PipelineResult(), str(e))
+            raise
+        return write_results(run, result, out_dir, source_name=str(getattr(source, "root", source.name)),
+                             groundtruth=source.groundtruth(), wall_seconds=time.perf_counter() - t_wall,
+                             write_mesh=write_mesh, write_map=write_map, write_grid=write_grid)
+    finally:
+        run.close()  # results written (or the failure): the spilled submaps go
 
 
 _grid_builders: "weakref.WeakKeyDictionary[object, OccupancyBuilder]" = weakref.WeakKeyDictionary()

@@ -39,6 +39,10 @@ class Run:
     pipeline: MappingPipeline
     settings: FusemapSettings
 
+    def close(self) -> None:
+        """The run is over and its results written: free its spilled submaps."""
+        self.pipeline.close()
+
 
 def resolve_fusion(fusion: str, source: DescribedSource) -> str:
     """The mode ``fusion`` stands for with this source (``auto``: fused on a rig with wheels)."""

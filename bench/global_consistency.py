@@ -135,7 +135,7 @@ def map_once(src_dir: Path, loop: bool, laps: int = 1, budget_mb: float = 0.0, b
         out["closures"] = s["closures"]
         out["walls"] = doubled_walls(pipeline)
         out["optimisers"] = compare_optimisers(pipeline, gt)
-        pipeline.map.close()
+        pipeline.close()
     return out
 
 

@@ -172,6 +172,13 @@ class MappingPipeline:
             ) if cfg.loop_closure.enabled else None,
         )
 
+    def close(self) -> None:
+        """Free what the run holds outside memory (the folder its spilled submaps went to); the
+        pipeline maps nothing more after this."""
+        close = getattr(self.map, "close", None)
+        if close is not None:
+            close()
+
     @property
     def loop_closures(self) -> list[LoopClosure]:
         """Every geometrically verified loop candidate so far, accepted or not, and each relocalization."""

@@ -19,8 +19,11 @@ surface seen by two submaps comes out once.
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import tempfile
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 
@@ -92,6 +95,32 @@ class Submap:
         return self.T_world_odom[:3, :3] @ self.centre_odom + self.T_world_odom[:3, 3]
 
 
+_SPILL_PREFIX = "fusemap-submaps-"
+_SPILL_NAME = re.compile(re.escape(_SPILL_PREFIX) + r"(\d+)-")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
+def own_spill_dir() -> Path:
+    """A new folder for one map's spilled submaps, named for this process, in the temporary folder
+    (``TMPDIR``). Folders there left by processes that no longer run (an engine that crashed or was
+    killed, or ended without its interpreter's teardown) are removed first: a submap is hundreds of MB."""
+    root = Path(tempfile.gettempdir())
+    for old in root.glob(_SPILL_PREFIX + "*"):
+        m = _SPILL_NAME.match(old.name)
+        if m and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
+            shutil.rmtree(old, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"{_SPILL_PREFIX}{os.getpid()}-", dir=root))
+
+
 class SubmapMap:
     """The pipeline's map as a set of submaps; the active one is tracked against and integrated."""
 
@@ -105,7 +134,7 @@ class SubmapMap:
         self._make = make_tsdf
         self.memory_budget_mb = memory_budget_mb
         self._spill_dir = Path(spill_dir) if spill_dir else None
-        self._own_spill_dir = False
+        self._remove_spill_dir: weakref.finalize | None = None  # set when this map made its own folder
         # called with the block keys of every integration into any submap (``TsdfMap.block_listeners``;
         # all submaps share the odometry frame, so a live view's block keys stay meaningful)
         self.block_listeners: list = []
@@ -208,8 +237,10 @@ class SubmapMap:
 
     def _spill(self, s: Submap) -> None:
         if self._spill_dir is None:
-            self._spill_dir = Path(tempfile.mkdtemp(prefix="fusemap-submaps-"))
-            self._own_spill_dir = True
+            self._spill_dir = own_spill_dir()
+            # removed by close(), when the map is collected, or at the interpreter's exit; a folder
+            # left by a process that died is removed by the next map that spills (own_spill_dir)
+            self._remove_spill_dir = weakref.finalize(self, shutil.rmtree, str(self._spill_dir), ignore_errors=True)
         self._spill_dir.mkdir(parents=True, exist_ok=True)
         assert s.tsdf is not None
         s.path = s.tsdf.save(self._spill_dir / f"submap_{s.id:04d}.npz")
@@ -226,9 +257,9 @@ class SubmapMap:
         return TsdfMap.load(s.path, device=str(self.device))
 
     def close(self) -> None:
-        """Remove the spill folder this map created."""
-        if self._own_spill_dir and self._spill_dir is not None:
-            shutil.rmtree(self._spill_dir, ignore_errors=True)
+        """Remove the spill folder this map created (a folder given to it stays)."""
+        if self._remove_spill_dir is not None:
+            self._remove_spill_dir()
 
     # -- whole-map outputs ------------------------------------------------------------------------
     def submap_mesh(self, s: Submap, weight_threshold: float = 3.0) -> o3d.t.geometry.TriangleMesh:

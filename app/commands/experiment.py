@@ -115,6 +115,7 @@ def experiment(
         import open3d as o3d
 
         o3d.t.io.write_triangle_mesh(str(mdir / "mesh.ply"), mesh)
+        pipeline.close()
         verts = mesh.vertex.positions.numpy().astype(np.float64)
         stats = prior.stats()
         lost = result.lost_frames if mode == "visual" else int(stats.get("lost_frames", 0))

@@ -61,6 +61,12 @@ def serve_service(
         data.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ServeError(f"cannot use data dir {data}: {e.strerror}; give --data-dir a folder you can write") from None
+    scratch = os.environ.get("TMPDIR")
+    if scratch:  # the container points it into the data volume, which a bind mount may bring empty
+        try:
+            Path(scratch).mkdir(parents=True, exist_ok=True)
+        except OSError:
+            pass  # the system's temporary folder is used instead
     check_port(host, port, "port")
     if viewer_port is not None:
         if viewer_port == port:

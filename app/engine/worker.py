@@ -133,6 +133,8 @@ class EngineWorker:
                     log.warning("session %s: closing its source failed", self.sid)
             if self.recording is not None:
                 self.recording.close()
+            if self.run is not None:
+                self.run.close()  # this process ends without the interpreter's teardown: its spilled submaps go now
             self.store.close()
 
     def _open_source(self) -> SessionSource:

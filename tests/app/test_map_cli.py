@@ -28,6 +28,26 @@ def test_map_writes_trajectory_mesh_summary_and_config(fr1_desk9, tmp_path):
     assert (out / "map.npz").is_file()
 
 
+def test_a_run_over_its_memory_budget_spills_submaps_and_leaves_no_folder_behind(fr1_desk9, tmp_path, monkeypatch):
+    """A submap every two keyframes and almost no voxel memory: the inactive submaps go to disk, the
+    map and grid are made from them, and the folder they went to is gone once the run has ended."""
+    import tempfile
+
+    spill_root = tmp_path / "tmp"
+    spill_root.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(spill_root))
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("loop_closure:\n  submap_keyframes: 2\n  submap_distance_m: 0.0\n  keyframe_frames: 2\n"
+                   "  memory_budget_mb: 0.001\n")
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["map", str(fr1_desk9), "--out", str(out), "--fast", "--config", str(cfg)])
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["loop_closures"]["submaps"] >= 2 and s["loop_closures"]["submaps_on_disk"] >= 1, s["loop_closures"]
+    assert (out / "mesh.ply").stat().st_size > 100000 and (out / "map.npz").is_file()
+    assert list(spill_root.iterdir()) == []
+
+
 def test_config_file_and_bad_settings(fr1_desk9, tmp_path):
     cfg = tmp_path / "c.yaml"
     cfg.write_text("tracking:\n  method: nonsense\n")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
@@ -128,3 +130,61 @@ def test_a_live_view_tracking_the_facade_sees_every_submap_integrate():
     assert second is not None and len(second.points) > 100
     # the second submap's surface, where the first's was
     assert np.abs(np.median(second.points, axis=0) - np.median(first.points, axis=0)).max() < 0.05
+
+
+def _spill_one(sm: SubmapMap) -> None:
+    d, c = _wall()
+    sm.integrate(d, c, K, np.eye(4), 5000.0)
+    sm.start_submap(1, se3_exp([3.0, 0, 0, 0, 0, 0]))
+    sm.integrate(d, c, K, np.eye(4), 5000.0)
+    sm.enforce_budget(np.zeros(3))
+    assert sm.spilled == 1
+
+
+def test_a_maps_own_spill_folder_goes_when_it_is_closed_or_collected(tmp_path, monkeypatch):
+    import gc
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sm = SubmapMap(_make, memory_budget_mb=0.001)
+    _spill_one(sm)
+    (folder,) = tmp_path.iterdir()
+    assert folder.name.startswith(f"fusemap-submaps-{os.getpid()}-") and any(folder.glob("submap_*.npz"))
+    sm.close()
+    assert not folder.exists()
+    sm.close()  # twice is fine
+
+    sm = SubmapMap(_make, memory_budget_mb=0.001)
+    _spill_one(sm)
+    (folder,) = tmp_path.iterdir()
+    del sm
+    gc.collect()
+    assert not folder.exists()
+
+
+def test_a_folder_given_to_the_map_stays(tmp_path):
+    sm = SubmapMap(_make, memory_budget_mb=0.001, spill_dir=tmp_path / "keep")
+    _spill_one(sm)
+    sm.close()
+    assert any((tmp_path / "keep").glob("submap_*.npz"))
+
+
+def test_spill_folders_of_processes_that_died_are_removed_by_the_next_map(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True)
+    stale = tmp_path / f"fusemap-submaps-{int(dead.stdout)}-abc"
+    stale.mkdir()
+    (stale / "submap_0000.npz").write_bytes(b"x" * 1000)
+    living = tmp_path / f"fusemap-submaps-{os.getppid()}-def"  # a process that still runs keeps its folder
+    living.mkdir()
+    other = tmp_path / "fusemap-submaps-notapid"  # not named by a map of ours: left alone
+    other.mkdir()
+    sm = SubmapMap(_make, memory_budget_mb=0.001)
+    _spill_one(sm)
+    assert not stale.exists() and living.exists() and other.exists()
+    sm.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([living.name, other.name])
