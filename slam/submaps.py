@@ -22,6 +22,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import tempfile
 import weakref
 from collections.abc import Callable
@@ -96,7 +97,6 @@ class Submap:
 
 
 _SPILL_PREFIX = "fusemap-submaps-"
-_SPILL_NAME = re.compile(re.escape(_SPILL_PREFIX) + r"(\d+)-")
 
 
 def _alive(pid: int) -> bool:
@@ -110,15 +110,19 @@ def _alive(pid: int) -> bool:
 
 
 def own_spill_dir() -> Path:
-    """A new folder for one map's spilled submaps, named for this process, in the temporary folder
-    (``TMPDIR``). Folders there left by processes that no longer run (an engine that crashed or was
-    killed, or ended without its interpreter's teardown) are removed first: a submap is hundreds of MB."""
+    """A new folder for one map's spilled submaps in the temporary folder (``TMPDIR``), named for
+    this machine and process. Folders there that this machine's processes left and that no longer
+    run (an engine that crashed or was killed, or ended without its interpreter's teardown) are
+    removed first: a submap is hundreds of MB. Another machine's folders (a container sharing the
+    volume: its processes cannot be seen from here) are left alone."""
     root = Path(tempfile.gettempdir())
-    for old in root.glob(_SPILL_PREFIX + "*"):
-        m = _SPILL_NAME.match(old.name)
+    mine = f"{_SPILL_PREFIX}{socket.gethostname()}-"
+    named = re.compile(re.escape(mine) + r"(\d+)-")
+    for old in root.glob(mine + "*"):
+        m = named.match(old.name)
         if m and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
             shutil.rmtree(old, ignore_errors=True)
-    return Path(tempfile.mkdtemp(prefix=f"{_SPILL_PREFIX}{os.getpid()}-", dir=root))
+    return Path(tempfile.mkdtemp(prefix=f"{mine}{os.getpid()}-", dir=root))
 
 
 class SubmapMap:

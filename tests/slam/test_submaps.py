@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 
 import numpy as np
 import open3d as o3d
@@ -149,7 +150,8 @@ def test_a_maps_own_spill_folder_goes_when_it_is_closed_or_collected(tmp_path, m
     sm = SubmapMap(_make, memory_budget_mb=0.001)
     _spill_one(sm)
     (folder,) = tmp_path.iterdir()
-    assert folder.name.startswith(f"fusemap-submaps-{os.getpid()}-") and any(folder.glob("submap_*.npz"))
+    assert folder.name.startswith(f"fusemap-submaps-{socket.gethostname()}-{os.getpid()}-")
+    assert any(folder.glob("submap_*.npz"))
     sm.close()
     assert not folder.exists()
     sm.close()  # twice is fine
@@ -175,16 +177,20 @@ def test_spill_folders_of_processes_that_died_are_removed_by_the_next_map(tmp_pa
     import tempfile
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    host = socket.gethostname()
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True)
-    stale = tmp_path / f"fusemap-submaps-{int(dead.stdout)}-abc"
+    stale = tmp_path / f"fusemap-submaps-{host}-{int(dead.stdout)}-abc"
     stale.mkdir()
     (stale / "submap_0000.npz").write_bytes(b"x" * 1000)
-    living = tmp_path / f"fusemap-submaps-{os.getppid()}-def"  # a process that still runs keeps its folder
-    living.mkdir()
-    other = tmp_path / "fusemap-submaps-notapid"  # not named by a map of ours: left alone
-    other.mkdir()
+    keep = [
+        tmp_path / f"fusemap-submaps-{host}-{os.getppid()}-def",  # a process that still runs
+        tmp_path / f"fusemap-submaps-another-host-{int(dead.stdout)}-ghi",  # another machine's (a container on the volume)
+        tmp_path / "fusemap-submaps-notapid",  # not named by a map of ours
+    ]
+    for k in keep:
+        k.mkdir()
     sm = SubmapMap(_make, memory_budget_mb=0.001)
     _spill_one(sm)
-    assert not stale.exists() and living.exists() and other.exists()
+    assert not stale.exists() and all(k.exists() for k in keep)
     sm.close()
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([living.name, other.name])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(k.name for k in keep)
