@@ -160,6 +160,9 @@ class SessionScene:
         self._ellipsoid: viser.IcosphereHandle | None = None
         self._blocks: dict[tuple[int, int, int], tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]] = {}
         self._chunk_blocks: dict[tuple[int, int, int], set[tuple[int, int, int]]] = {}
+        # per chunk shown: its points and their lowest and highest corner (kept with the chunk, so
+        # the status line and the view's framing cost the chunks, not every block of a long session)
+        self._chunk_extent: dict[tuple[int, int, int], tuple[int, npt.NDArray[np.float32], npt.NDArray[np.float32]]] = {}
         self._block_size_m = 0.0
         self._tracks = {s: _Track() for s in SOURCES}
         self._marks: dict[str, list[npt.NDArray[np.float32]]] = {"lost": [], "degenerate": []}
@@ -176,17 +179,17 @@ class SessionScene:
     # -- map ---------------------------------------------------------------------------------
     def map_points(self) -> int:
         """Points of the map held (and shown) now."""
-        return int(sum(len(p) for p, _ in self._blocks.values()))
+        return int(sum(n for n, _, _ in self._chunk_extent.values()))
 
     def map_node_names(self) -> list[str]:
         return sorted(self._clouds)
 
     def map_bounds(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
         """(lowest, highest) corner of the map's points in the world, metres; None before any."""
-        if not self._blocks:
+        if not self._chunk_extent:
             return None
-        lo = np.min([p.min(axis=0) for p, _ in self._blocks.values() if len(p)], axis=0)
-        hi = np.max([p.max(axis=0) for p, _ in self._blocks.values() if len(p)], axis=0)
+        lo = np.min([lo for _, lo, _ in self._chunk_extent.values()], axis=0)
+        hi = np.max([hi for _, _, hi in self._chunk_extent.values()], axis=0)
         return lo.astype(np.float64), hi.astype(np.float64)
 
     def _chunk_of(self, key: tuple[int, int, int]) -> tuple[int, int, int]:
@@ -218,6 +221,7 @@ class SessionScene:
             name = f"{self.root}/map/{chunk[0]}_{chunk[1]}_{chunk[2]}"
             keys = sorted(self._chunk_blocks.get(chunk, ()))
             if not keys:
+                self._chunk_extent.pop(chunk, None)
                 if name in self._clouds:
                     self._clouds.pop(name).remove()
                     del self.handles[name]
@@ -225,7 +229,9 @@ class SessionScene:
                 continue
             P = np.concatenate([self._blocks[k][0] for k in keys])
             C = np.concatenate([self._blocks[k][1] for k in keys])
-            origin = np.floor(P.min(axis=0).astype(np.float64) * 100.0) / 100.0  # near its points, after any loop closure too
+            lo = P.min(axis=0)
+            self._chunk_extent[chunk] = (len(P), lo, P.max(axis=0))
+            origin = np.floor(lo.astype(np.float64) * 100.0) / 100.0  # near its points, after any loop closure too
             local = (P - origin).astype(np.float16)
             self.handles[name] = self._clouds[name] = self.scene.add_point_cloud(
                 name, local, C, point_size=self.point_size, point_shape="square", precision="float16",
@@ -407,4 +413,5 @@ class SessionScene:
         self.scene.remove_by_name(self.root)
         self.handles.clear()
         self._clouds.clear()
+        self._chunk_extent.clear()
         self._camera = self._ellipsoid = None

@@ -40,6 +40,9 @@ def test_scene_nodes_and_points_sent_per_update(desk, viewer):
         assert chunks and all(c.startswith(f"{root}/map/") for c in chunks)
         # the scene holds exactly the map's surface as a full extraction has it
         assert view.scene.map_points() == len(desk.snapshot.points)
+        lo, hi = view.scene.map_bounds()  # kept per chunk, not read from every block
+        surface = np.asarray(desk.snapshot.points, dtype=np.float64)
+        assert np.allclose(lo, surface.min(axis=0), atol=1e-4) and np.allclose(hi, surface.max(axis=0), atol=1e-4)
         maps = [s for s in view.stats if s.kind == "map"]
         assert [s.seq for s in maps] == [d.seq for d in desk.deltas]
         assert maps[0].points == 0  # one frame: below the weight threshold, nothing to draw yet
