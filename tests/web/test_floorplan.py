@@ -50,6 +50,9 @@ def test_floor_plan_grows_and_follows_the_robot_without_webgl(page, service):
         assert resp.value.status == 202, resp.value.text()
         body = resp.value.request.post_data_json
         assert body["covariance"][0][0] >= 0.25 and len(body["T"]) == 4
-        assert "Hint sent" in page.get_by_test_id("floorplan-info").inner_text()
+        # the page says so on a line the grid's refresh leaves alone
+        hint = page.get_by_test_id("floorplan-hint")
+        wait_for(lambda: "Hint sent" in hint.inner_text(), 30, "the page never said the hint was sent", page=page)
+        assert page.get_by_test_id("floorplan").get_attribute("data-hint")
     finally:
         stop_via_api(service, sid)

@@ -58,7 +58,11 @@ export function mountFloorplan(root) {
   info.className = "muted small";
   info.setAttribute("data-testid", "floorplan-info");
   info.textContent = "No grid yet.";
-  root.append(canvas, info);
+  // the last hint's outcome on a line of its own: the grid's refresh rewrites the line above
+  const hintLine = document.createElement("div");
+  hintLine.className = "muted small";
+  hintLine.setAttribute("data-testid", "floorplan-hint");
+  root.append(canvas, info, hintLine);
 
   const state = { id: null, grid: null, traj: [], pose: null, timer: null, busy: false, down: null };
   const ctx = canvas.getContext("2d");
@@ -157,6 +161,7 @@ export function mountFloorplan(root) {
     Object.assign(state, { id, grid: null, traj: [], pose: null, missing: false });
     canvas.dataset.cells = "0";
     info.textContent = id ? "Waiting for the grid…" : "No session selected.";
+    hintLine.textContent = "";
     draw();
     if (!id) return;
     refresh();
@@ -180,10 +185,11 @@ export function mountFloorplan(root) {
     const T = [[...M[0], x], [...M[1], y], [...M[2], z], [0, 0, 0, 1]];
     try {
       await api(`/sessions/${id}/poses`, { method: "POST", json: { T, covariance: c, frame_id: "map" } });
-      info.textContent = `Hint sent: about (${x.toFixed(2)}, ${y.toFixed(2)}) m, heading ${(yaw * 180 / Math.PI).toFixed(0)}°.`;
+      if (id !== state.id) return;
+      hintLine.textContent = `Hint sent: about (${x.toFixed(2)}, ${y.toFixed(2)}) m, heading ${(yaw * 180 / Math.PI).toFixed(0)}°.`;
       canvas.dataset.hint = `${x.toFixed(3)},${y.toFixed(3)}`;
     } catch (e) {
-      info.textContent = `Hint refused: ${e.message}`;
+      if (id === state.id) hintLine.textContent = `Hint refused: ${e.message}`;
     }
   }
 
