@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
-from app.engine.protocol import Drive, ExternalPose, Request, Stop
+from app.engine.protocol import Drive, ExternalPose, Request, ResendMap, Stop
 from app.sessions.ingest import END_OF_INGEST, CameraAnnouncement, RawFrame, decode_frame
 from slam.rig import HANDHELD, Rig
 from slam.types import CameraIntrinsics, RgbdFrame
@@ -37,6 +37,7 @@ class ControlReader:
         self.on_drive = on_drive
         self.stop = threading.Event()
         self.parent_gone = threading.Event()
+        self.resend_map = threading.Event()  # the next map update is the whole map
         self._lock = threading.Lock()
         self._requests: deque[Request] = deque()
         self._poses: deque[ExternalPose] = deque()
@@ -63,6 +64,8 @@ class ControlReader:
             elif isinstance(cmd, Request):
                 with self._lock:
                     self._requests.append(cmd)
+            elif isinstance(cmd, ResendMap):
+                self.resend_map.set()
 
     def _service_gone(self) -> None:
         self.parent_gone.set()

@@ -54,6 +54,11 @@ class ExternalPose:
 
 
 @dataclass(frozen=True)
+class ResendMap:
+    """Send the whole map with the next map update (the live view started again and lost it)."""
+
+
+@dataclass(frozen=True)
 class Request:
     """Work that needs the pipeline, answered between two frames with a ``Reply`` of the same id."""
 

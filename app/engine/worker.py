@@ -234,7 +234,11 @@ class EngineWorker:
                     from slam.map_delta import MapChangeTracker
 
                     tracker = MapChangeTracker(pipeline.map)
-                delta = tracker.delta()
+                if self.control.resend_map.is_set():
+                    self.control.resend_map.clear()
+                    delta = tracker.full_snapshot()
+                else:
+                    delta = tracker.delta()
                 if delta is not None:
                     self.emit(MapChanged(delta))
             if now - last_flush >= FLUSH_PERIOD_S:

@@ -51,6 +51,8 @@ class ServiceState:
 
         manager = SessionManager(config.data_dir, config.settings, max_running=svc.max_running or None,
                                  max_sessions=svc.max_sessions, observers=observers)
+        if viewer is not None:
+            viewer.on_restart = manager.resend_maps  # a view started again gets the running sessions' maps
         return cls(config, manager, metrics, viewer)
 
     def close(self) -> None:
@@ -66,11 +68,13 @@ def _start_viewer(config: ServiceConfig) -> Any:
     if config.viewer_port is None or not config.settings.service.viewer:
         return None
     try:
-        from web.viewer import LiveViewer
+        from web.viewer_process import ViewerProcess
     except ImportError as e:
         log.warning("no live 3D view: %s", e)
         return None
-    return LiveViewer("127.0.0.1", config.viewer_port)  # loopback only: browsers reach it through /viewer/
+    # a process of its own (viser builds its scene in Python: not under the service's GIL);
+    # loopback only: browsers reach it through /viewer/
+    return ViewerProcess("127.0.0.1", config.viewer_port)
 
 
 def data_dir_writable(path: Path) -> bool:

@@ -61,9 +61,16 @@ def _refused() -> JSONResponse:
     )
 
 
-def _viewer_port(request_or_ws: Request | WebSocket) -> int | None:
+VIEWER_START_WAIT_S = 30.0  # a request that arrives while the view's process starts waits for it
+
+
+async def _viewer_port(request_or_ws: Request | WebSocket) -> int | None:
     viewer = request_or_ws.app.state.service.viewer
-    return None if viewer is None else int(viewer.port)
+    if viewer is None:
+        return None
+    if not getattr(viewer, "ready", True) and not await asyncio.to_thread(viewer.wait_ready, VIEWER_START_WAIT_S):
+        log.warning("live view: its process is not listening after %.0f s", VIEWER_START_WAIT_S)
+    return int(viewer.port)
 
 
 class ViewerProxy:
@@ -87,7 +94,7 @@ class ViewerProxy:
         ok, by_query = authorised(token, request.headers, request.query_params, request.cookies)
         if not ok:
             return _refused()
-        port = _viewer_port(request)
+        port = await _viewer_port(request)
         if port is None:
             return JSONResponse({"detail": "the live view is off (the service runs with --no-viewer)"}, status_code=404)
         query = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
@@ -116,7 +123,7 @@ class ViewerProxy:
     async def websocket(self, ws: WebSocket) -> None:
         token = ws.app.state.service.config.token
         ok, _ = authorised(token, ws.headers, ws.query_params, ws.cookies)
-        port = _viewer_port(ws)
+        port = await _viewer_port(ws)
         if not ok or port is None:
             await ws.close(code=1008, reason="missing or wrong token" if not ok else "the live view is off")
             return

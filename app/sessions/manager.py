@@ -224,6 +224,14 @@ class SessionManager:
                 s.finished.wait(wait_s)
         return s
 
+    def resend_maps(self, ids: list[str]) -> None:
+        """The live view started again: these running sessions send their whole maps to it."""
+        for sid in ids:
+            with self._lock:
+                s = self._sessions.get(sid)
+            if isinstance(s, Session):
+                s.resend_map()
+
     def delete(self, sid: str) -> None:
         s = self.get(sid)
         if isinstance(s, Session) and s.info.state.active:

@@ -24,7 +24,8 @@ import numpy as np
 
 from app.engine.process import EngineHandle
 from app.engine.protocol import (
-    Alive, Changed, DecodeError, Drive, Ended, ExternalPose, FrameDone, LoopClosed, MapChanged, Notice, Reply, Request, Stop,
+    Alive, Changed, DecodeError, Drive, Ended, ExternalPose, FrameDone, LoopClosed, MapChanged, Notice, Reply, Request, ResendMap,
+    Stop,
 )
 from app.engine.requests import ranges
 from app.sessions.events import EventBus
@@ -114,6 +115,11 @@ class Session:
         if self.ingest is not None:
             self.ingest.close()
         self.engine.send(Stop())
+
+    def resend_map(self) -> None:
+        """Have the engine send its whole map with its next map update (the live view lost it)."""
+        if self.info.state.active:
+            self.engine.send(ResendMap())
 
     def join(self, timeout: float | None = None) -> None:
         self.finished.wait(timeout)

@@ -34,8 +34,22 @@ def _beyond_loopback(pid: int) -> set[tuple[str, int]]:
 
 
 def test_only_the_api_port_listens_beyond_loopback(service):
+    # the view's process starts beside the service: its port listens a moment after /healthz answers
+    wait_for(lambda: ("127.0.0.1", service["viewer_port"]) in {(c.laddr.ip, c.laddr.port) for c in _listening(service["pid"])},
+             60, "the live view never listened on its loopback port")
     assert _beyond_loopback(service["pid"]) == {("0.0.0.0", service["port"])}
-    assert ("127.0.0.1", service["viewer_port"]) in {(c.laddr.ip, c.laddr.port) for c in _listening(service["pid"])}
+
+
+def test_the_view_is_served_by_a_child_process_of_its_own(service):
+    """viser builds its scene in Python: in its own process, not under the service's GIL."""
+    wait_for(lambda: httpx.get(f"{service['base']}/viewer/?token={TOKEN}", timeout=30).status_code == 200, 60,
+             "the live view never answered through /viewer/")
+    service_proc = psutil.Process(service["pid"])
+    own = {c.laddr.port for c in service_proc.net_connections("inet") if c.status == psutil.CONN_LISTEN}
+    assert service["viewer_port"] not in own
+    holders = [p for p in service_proc.children(recursive=True)
+               if any(c.status == psutil.CONN_LISTEN and c.laddr.port == service["viewer_port"] for c in p.net_connections("inet"))]
+    assert len(holders) == 1 and "web.viewer_process" in " ".join(holders[0].cmdline())
 
 
 def test_the_view_needs_the_token_and_the_first_answer_sets_a_strict_cookie(service):
