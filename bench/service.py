@@ -1,11 +1,13 @@
 """Pose endpoint latency, the mapping rate and events delivery while a session maps (a real ``fusemap serve``).
 
-    python bench/service.py [--source sim://lab?seed=1] [--pollers 10] [--seconds 30] [--out bench/results/service.md]
+    python bench/service.py [--source sim://lab?seed=1] [--pollers 10] [--seconds 30] [--viewer] [--out bench/results/service.md]
 
 Four phases in one run: the idle service's ``/healthz`` under 10 polling clients (the anchor: the
 HTTP stack's own floor); the session mapping alone (its fps unpolled); ``/healthz`` polled while it
 maps; ``GET /api/v1/sessions/{id}/pose`` polled while it maps, with 2 clients on the events stream.
 Writes p50/p99 latencies, request rates, the session's fps in each phase and the events' rates.
+``--viewer``: the service runs its live 3D view (in its own process, fed every frame and map update)
+as ``fusemap serve`` does by default; without it, ``--no-viewer``.
 """
 
 from __future__ import annotations
@@ -103,8 +105,11 @@ def main() -> None:
     ap.add_argument("--listeners", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=20.0, help="each of the six phases lasts this long")
     ap.add_argument("--poll-hz", type=float, default=10.0, help="each client's rate in the paced phases (a page polls a few Hz)")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "service.md")
+    ap.add_argument("--viewer", action="store_true", help="with the live 3D view (serve's default), not --no-viewer")
+    ap.add_argument("--out", type=Path, default=None, help="default bench/results/service.md (service_viewer.md with --viewer)")
     args = ap.parse_args()
+    if args.out is None:
+        args.out = ROOT / "bench" / "results" / ("service_viewer.md" if args.viewer else "service.md")
     tmp = ROOT / "bench" / "results" / "tmp" / "service"
     tmp.mkdir(parents=True, exist_ok=True)
     import json
@@ -112,7 +117,7 @@ def main() -> None:
 
     shutil.rmtree(tmp / "data", ignore_errors=True)
     load0 = os.getloadavg()
-    server = Server(tmp / "data").start()
+    server = Server(tmp / "data", viewer=args.viewer).start()
     try:
         idle = phase(server.url, "/healthz", args.pollers, args.seconds)
         with server.client() as c:
@@ -140,9 +145,11 @@ def main() -> None:
         "state and pose events >= 4.5 Hz per stream": bool(ev) and min(ev) >= 4.5,
     }
     lines = [
-        "# Service: latency, mapping rate and events while a session maps in its engine process",
+        "# Service: latency, mapping rate and events while a session maps in its engine process"
+        + (", the live view on" if args.viewer else ", without the live view"),
         "",
-        f"Command: `python bench/service.py --source '{args.source}' --pollers {args.pollers} --seconds {args.seconds:g} --poll-hz {args.poll_hz:g}`",
+        f"Command: `python bench/service.py --source '{args.source}' --pollers {args.pollers} --seconds {args.seconds:g} --poll-hz {args.poll_hz:g}"
+        + (" --viewer`" if args.viewer else "`"),
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; "
         f"load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end (1 min).",
         f"The session mapped {s['frames']} frames in all (dropped {s['dropped_frames']}: the simulated camera runs at its own "
@@ -170,7 +177,7 @@ def main() -> None:
     ]
     args.out.write_text("\n".join(lines) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(
-        {"source": args.source, "pollers": args.pollers, "seconds": args.seconds, "load": [load0, load1],
+        {"source": args.source, "viewer": args.viewer, "pollers": args.pollers, "seconds": args.seconds, "load": [load0, load1],
          "idle": idle, "alone": alone, "healthz": health, "pose": pose, "healthz_paced": health_hz, "pose_paced": pose_hz,
          "poll_hz": args.poll_hz, "checks": checks}, indent=2))
     print("\n".join(lines))
