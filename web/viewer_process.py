@@ -14,7 +14,9 @@ its scene. The wiring does not change::
 A crash of the view (a native fault in a browser's message, the memory killer) ends neither the
 service nor a session: the child is started again (at most ``MAX_RESTARTS`` in ``RESTART_WINDOW_S``),
 the sessions it knew are opened again, and ``on_restart`` is told their ids so that running
-sessions send their whole map again. Queued frames are coalesced before they are sent (only the
+sessions send their whole map again. The child counts the browsers connected to it and says so
+whenever that changes (``watchers``; ``on_watchers(True | False)`` when the view becomes watched or
+unwatched): while nobody watches, the engines send no map updates at all. Queued frames are coalesced before they are sent (only the
 newest frame of a batch keeps its thumbnail); when the child stops reading, frames beyond
 ``MAX_QUEUED`` are dropped (the trajectory shows a gap), map updates are kept.
 """
@@ -121,6 +123,8 @@ class ViewerProcess:
         self.nice = nice
         self.log_level = log_level if log_level is not None else logging.getLogger().getEffectiveLevel()
         self.pid: int | None = None
+        self.watchers = 0  # browsers connected to the view now
+        self.on_watchers: Callable[[bool], None] | None = None  # told when the view becomes watched or unwatched
         self.restarts = 0
         self.dropped_frames = 0
         self._views: dict[str, RemoteSessionView] = {}
@@ -250,6 +254,8 @@ class ViewerProcess:
                 continue
             if kind == "ready":
                 self._on_ready(int(rest[0]))
+            elif kind == "watchers":
+                self._on_watchers(int(rest[0]))
             elif kind == "described":
                 with self._cond:
                     self._described[rest[0]] = rest[1]
@@ -260,6 +266,14 @@ class ViewerProcess:
             log.info("the live view listens on port %d", port)
         self.port = port
         self._ready.set()
+
+    def _on_watchers(self, n: int) -> None:
+        was, self.watchers = self.watchers, n
+        if (was > 0) != (n > 0) and self.on_watchers is not None:
+            try:
+                self.on_watchers(n > 0)
+            except Exception:  # noqa: BLE001 - the view must not take the service down
+                log.exception("telling the sessions whether the live view is watched failed")
 
     def _revive(self) -> bool:
         """Start the child again after it ended; False once it has ended too often."""
@@ -281,6 +295,7 @@ class ViewerProcess:
         log.warning("the live view's process ended (%s); starting it again", cause)
         self._start_child()
         self.restarts += 1
+        self._on_watchers(0)  # its browsers reconnect to the new one (viser's page retries) and are counted again
         with self._cond:
             views = list(self._views.values())
             # the sessions it knew, opened again first; what was queued meanwhile follows
@@ -367,7 +382,21 @@ def serve_view(commands: Connection, replies: Connection, host: str, port: int) 
     from web.viewer import LiveViewer
 
     viewer = LiveViewer(host, port)
-    replies.send(("ready", viewer.port))
+    lock = threading.Lock()  # viser's callbacks and this loop both answer on ``replies``
+
+    def reply(msg: tuple) -> None:
+        with lock:
+            try:
+                replies.send(msg)
+            except (BrokenPipeError, OSError):
+                pass  # the service is gone: the command pipe ends too
+
+    def watchers(_client: object) -> None:  # a browser came or went: how many watch now
+        reply(("watchers", len(viewer.server.get_clients())))
+
+    viewer.server.on_client_connect(watchers)
+    viewer.server.on_client_disconnect(watchers)
+    reply(("ready", viewer.port))
     views: dict[str, Any] = {}
     try:
         while True:
@@ -377,19 +406,19 @@ def serve_view(commands: Connection, replies: Connection, host: str, port: int) 
                 return 0
             for op, sid, payload in batch:
                 try:
-                    _dispatch(viewer, views, replies, op, sid, payload)
+                    _dispatch(viewer, views, reply, op, sid, payload)
                 except Exception as e:  # noqa: BLE001 - one bad message must not end every session's view
                     log.warning("the live view could not apply %s for session %s: %s", op, sid, e)
     finally:
         viewer.close()
 
 
-def _dispatch(viewer: Any, views: dict[str, Any], replies: Connection, op: str, sid: str, payload: Any) -> None:
+def _dispatch(viewer: Any, views: dict[str, Any], reply: Callable[[tuple], None], op: str, sid: str, payload: Any) -> None:
     if op == "open":
         views[sid] = viewer.session(sid, payload)
     elif op == "describe":
         viewer.flush(float(payload))
-        replies.send(("described", sid, _describe(viewer)))
+        reply(("described", sid, _describe(viewer)))
     elif sid in views:
         view = views[sid]
         if op == "frame":

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
-from app.engine.protocol import Drive, ExternalPose, Request, ResendMap, Stop
+from app.engine.protocol import Drive, ExternalPose, Request, ResendMap, Stop, WatchMap
 from app.sessions.ingest import END_OF_INGEST, CameraAnnouncement, RawFrame, decode_frame
 from slam.rig import HANDHELD, Rig
 from slam.types import CameraIntrinsics, RgbdFrame
@@ -31,13 +31,14 @@ class ControlReader:
     """Reads commands from the service; EOF means the service is gone (killed or exited)."""
 
     def __init__(self, conn: Connection, on_drive: Callable[[float, float], None],
-                 exit_grace_s: float | None = PARENT_GONE_GRACE_S) -> None:
+                 exit_grace_s: float | None = PARENT_GONE_GRACE_S, map_watched: bool = True) -> None:
         self.conn = conn
         self.exit_grace_s = exit_grace_s  # None: the process is not ended when the service is gone (tests)
         self.on_drive = on_drive
         self.stop = threading.Event()
         self.parent_gone = threading.Event()
         self.resend_map = threading.Event()  # the next map update is the whole map
+        self.map_watched = map_watched  # a browser watches the live view: map updates are wanted
         self._lock = threading.Lock()
         self._requests: deque[Request] = deque()
         self._poses: deque[ExternalPose] = deque()
@@ -66,6 +67,10 @@ class ControlReader:
                     self._requests.append(cmd)
             elif isinstance(cmd, ResendMap):
                 self.resend_map.set()
+            elif isinstance(cmd, WatchMap):
+                if cmd.watched and not self.map_watched:
+                    self.resend_map.set()  # what changed while nobody watched: the whole map, once
+                self.map_watched = cmd.watched
 
     def _service_gone(self) -> None:
         self.parent_gone.set()

@@ -29,7 +29,8 @@ class EngineSpec:
     settings: dict[str, Any]  # FusemapSettings.model_dump(mode="json") of the service
     drive_limits: tuple[float, float]  # (m/s, rad/s)
     record_mcap: bool = True
-    map_deltas: bool = False  # a live view watches: send the map's changed blocks
+    map_deltas: bool = False  # a live view exists: send the map's changed blocks (while a browser watches it)
+    map_watched: bool = True  # a browser watches the live view now (``WatchMap`` tells of changes)
     map_update_period_s: float = 1.0
     ingest: bool = False  # frames, ticks, IMU and poses arrive on the data pipe
     max_frames_waiting: int = 2
@@ -51,6 +52,14 @@ class Drive:
 @dataclass(frozen=True)
 class ExternalPose:
     pose: PoseStamped
+
+
+@dataclass(frozen=True)
+class WatchMap:
+    """Whether a browser watches the live view. While none does, the engine sends no map updates (it
+    does not extract the changed blocks' surface at all); when one connects it sends the whole map."""
+
+    watched: bool
 
 
 @dataclass(frozen=True)

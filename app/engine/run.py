@@ -32,7 +32,7 @@ def run_engine(control_fd: int, data_fd: int, events_fd: int) -> int:
         if worker is not None:
             worker.drive(v, w)
 
-    control = ControlReader(control_conn, on_drive)
+    control = ControlReader(control_conn, on_drive, map_watched=spec.map_watched)
     ingest = PipeIngest(data_conn, control.stop) if spec.ingest else None
     worker = EngineWorker(spec, events_conn, control, ingest)
     logging.getLogger("fusemap.sim").addHandler(notice_handler(worker.emit))

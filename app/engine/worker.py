@@ -230,24 +230,54 @@ class EngineWorker:
             self._on_frame(run, outcome, result, T_wheel, feed, src, item, counts)
             if self.spec.map_deltas and now - last_map >= self.spec.map_update_period_s:
                 last_map = now
-                if tracker is None:
-                    from slam.map_delta import MapChangeTracker
-
-                    tracker = MapChangeTracker(pipeline.map)
-                if self.control.resend_map.is_set():
-                    self.control.resend_map.clear()
-                    delta = tracker.full_snapshot()
-                else:
-                    delta = tracker.delta()
-                if delta is not None:
-                    self.emit(MapChanged(delta))
+                tracker = self._map_update(pipeline, tracker)
             if now - last_flush >= FLUSH_PERIOD_S:
                 last_flush = now
                 self.store.flush()
                 self.recording.flush()  # type: ignore[union-attr]
+        if tracker is not None:
+            tracker.close()
+        if self.spec.map_deltas and not self.control.parent_gone.is_set():
+            self._final_map(pipeline)
         self.info.ticks_received = counts["ticks_received"]
         self.info.imu_received = counts["imu_received"]
         self.info.poses_received = counts["poses_received"]
+
+    def _map_update(self, pipeline: Any, tracker: Any) -> Any:
+        """Once a period, for the live view: the surface of the blocks written since the last update
+        while a browser watches it; the whole map at the first update, after one connects, or when the
+        view asks again (it was started again); nothing at all while none watches (no extraction, and
+        the tracker is dropped, so no written block is collected either). Returns the tracker to keep."""
+        from slam.map_delta import MapChangeTracker
+
+        if not self.control.map_watched:
+            if tracker is not None:
+                tracker.close()
+            return None
+        if tracker is None or self.control.resend_map.is_set():
+            self.control.resend_map.clear()
+            tracker = tracker or MapChangeTracker(pipeline.map)
+            delta = tracker.full_snapshot()
+        else:
+            delta = tracker.delta()
+        if delta is not None:
+            self.emit(MapChanged(delta))
+        return tracker
+
+    def _final_map(self, pipeline: Any) -> None:
+        """The whole map once more as the session ends, watched or not: an ended session's view keeps
+        its final map (a browser that connects later finds it there)."""
+        if pipeline.map.empty:
+            return
+        from slam.map_delta import MapChangeTracker
+
+        tracker = MapChangeTracker(pipeline.map)
+        try:
+            self.emit(MapChanged(tracker.full_snapshot()))
+        except (SlamError, RuntimeError, ValueError) as e:
+            log.warning("session %s: the final map could not be sent to the live view: %s", self.sid, e)
+        finally:
+            tracker.close()
 
     def _between_frames(self, run: Run, counts: dict[str, int]) -> None:
         """External poses in order, then the requests that need the pipeline."""

@@ -51,8 +51,10 @@ class ServiceState:
 
         manager = SessionManager(config.data_dir, config.settings, max_running=svc.max_running or None,
                                  max_sessions=svc.max_sessions, observers=observers)
+        manager.map_watched = viewer is not None and viewer.watchers > 0
         if viewer is not None:
             viewer.on_restart = manager.resend_maps  # a view started again gets the running sessions' maps
+            viewer.on_watchers = manager.watch_maps  # map updates flow only while a browser watches
         return cls(config, manager, metrics, viewer)
 
     def close(self) -> None:

@@ -68,6 +68,7 @@ class SessionManager:
         self._lock = threading.RLock()
         self._sessions: dict[str, Session | StoredSession] = {}
         self._queue: list[Session] = []
+        self.map_watched = True  # a browser watches the live view (the service says otherwise: watch_maps)
         for info, store in self.folder.recover():
             self._sessions[info.id] = StoredSession(info, store)
         self._closed = False
@@ -134,7 +135,8 @@ class SessionManager:
             session=info.as_dict(), folder=store.folder, data_dir=self.data_dir,
             settings=self.settings.model_dump(mode="json"),
             drive_limits=(svc.max_drive_speed_m_s, svc.max_drive_turn_rad_s),
-            record_mcap=obs.record_mcap, map_deltas=obs.view is not None, map_update_period_s=obs.map_update_period_s,
+            record_mcap=obs.record_mcap, map_deltas=obs.view is not None, map_watched=self.map_watched,
+            map_update_period_s=obs.map_update_period_s,
             ingest=ingest, log_level=logging.getLogger().getEffectiveLevel(),
         )
         if self.ray_address and info.kind in (SessionKind.upload, SessionKind.recording):
@@ -223,6 +225,15 @@ class SessionManager:
             if wait_s:
                 s.finished.wait(wait_s)
         return s
+
+    def watch_maps(self, watched: bool) -> None:
+        """A browser began (True) or stopped (False) watching the live view: running engines send map
+        updates only while one does; an engine started later is told at its start."""
+        self.map_watched = watched
+        with self._lock:
+            running = [s for s in self._sessions.values() if isinstance(s, Session)]
+        for s in running:
+            s.watch_map(watched)
 
     def resend_maps(self, ids: list[str]) -> None:
         """The live view started again: these running sessions send their whole maps to it."""

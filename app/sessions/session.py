@@ -25,7 +25,7 @@ import numpy as np
 from app.engine.process import EngineHandle
 from app.engine.protocol import (
     Alive, Changed, DecodeError, Drive, Ended, ExternalPose, FrameDone, LoopClosed, MapChanged, Notice, Reply, Request, ResendMap,
-    Stop,
+    Stop, WatchMap,
 )
 from app.engine.requests import ranges
 from app.sessions.events import EventBus
@@ -90,6 +90,8 @@ class Session:
         self._busy: str | None = "starting"
         self._thread: threading.Thread | None = None
         self.finished = threading.Event()
+        self._engine_started = False  # commands other than the spec go down the control pipe after it
+        self._map_watched: bool | None = None  # the live view's watch state since the spec was made
 
     # -- control, from any thread ----------------------------------------------------------------
     def start(self) -> None:
@@ -101,6 +103,10 @@ class Session:
             log.exception("session %s: its engine did not start", self.info.id)
             self._crashed(f"the engine process could not start: {type(e).__name__}: {e}")
             return
+        with self._lock:
+            self._engine_started = True
+            if self._map_watched is not None:  # the view's watch state changed while this session was queued
+                self.engine.send(WatchMap(self._map_watched))
         self._thread.start()
 
     def cancel_queued(self) -> None:
@@ -116,10 +122,18 @@ class Session:
             self.ingest.close()
         self.engine.send(Stop())
 
+    def watch_map(self, watched: bool) -> None:
+        """Whether a browser watches the live view: the engine sends map updates only while one does."""
+        with self._lock:
+            self._map_watched = watched
+            if self._engine_started and self.info.state.active:
+                self.engine.send(WatchMap(watched))
+
     def resend_map(self) -> None:
         """Have the engine send its whole map with its next map update (the live view lost it)."""
-        if self.info.state.active:
-            self.engine.send(ResendMap())
+        with self._lock:
+            if self._engine_started and self.info.state.active:
+                self.engine.send(ResendMap())
 
     def join(self, timeout: float | None = None) -> None:
         self.finished.wait(timeout)

@@ -14,7 +14,7 @@ import numpy as np
 
 from app.engine.feed import END, LiveFeed
 from app.engine.inputs import ControlReader, PipeIngest
-from app.engine.protocol import Drive, ExternalPose, Request, Stop
+from app.engine.protocol import Drive, ExternalPose, Request, ResendMap, Stop, WatchMap
 from app.sessions.ingest import IngestChannel, RawFrame
 from slam.types import PoseStamped, RgbdFrame, WheelTicks
 
@@ -79,3 +79,30 @@ def test_commands_reach_the_engine_and_the_end_of_the_pipe_stops_it() -> None:
     assert control.stop.wait(5) and not control.parent_gone.is_set()
     w.close()  # the service is gone
     assert control.parent_gone.wait(5)
+
+
+def test_the_live_views_watch_state_reaches_the_engine_and_a_new_watcher_asks_for_the_whole_map() -> None:
+    r, w = Pipe(duplex=False)
+    control = ControlReader(r, lambda v, wz: None, exit_grace_s=None, map_watched=False)
+    assert not control.map_watched and not control.resend_map.is_set()
+    w.send(WatchMap(True))
+    deadline = time.monotonic() + 5
+    while not control.map_watched and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert control.map_watched and control.resend_map.is_set()  # what changed unwatched: the whole map, once
+    control.resend_map.clear()
+    w.send(WatchMap(True))  # already watched: nothing to send again
+    w.send(WatchMap(False))
+    while control.map_watched and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not control.map_watched and not control.resend_map.is_set()
+    w.send(ResendMap())  # the view was started again
+    assert _wait(control.resend_map.is_set, deadline)
+    w.close()
+    assert control.parent_gone.wait(5)
+
+
+def _wait(cond, deadline: float) -> bool:
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return bool(cond())
