@@ -268,7 +268,8 @@ class ViewerProcess:
         self._ready.set()
 
     def _on_watchers(self, n: int) -> None:
-        was, self.watchers = self.watchers, n
+        with self._cond:  # the reader (the child's count) and the sender (a restart: none) both set it
+            was, self.watchers = self.watchers, n
         if (was > 0) != (n > 0) and self.on_watchers is not None:
             try:
                 self.on_watchers(n > 0)

@@ -237,8 +237,6 @@ class EngineWorker:
                 self.recording.flush()  # type: ignore[union-attr]
         if tracker is not None:
             tracker.close()
-        if self.spec.map_deltas and not self.control.parent_gone.is_set():
-            self._final_map(pipeline)
         self.info.ticks_received = counts["ticks_received"]
         self.info.imu_received = counts["imu_received"]
         self.info.poses_received = counts["poses_received"]
@@ -379,6 +377,8 @@ class EngineWorker:
             except (SlamError, OSError, ValueError) as e:
                 self._fail(result, f"mapping finished but its results could not be written: {e}")
                 return
+            if self.spec.map_deltas:
+                self._final_map(run.pipeline)  # after the results: a service that is stopping waits for those
         final = {"frames": result.frames, "ticks_received": self.info.ticks_received,
                  "imu_received": self.info.imu_received, "poses_received": self.info.poses_received,
                  "finished_at": now_iso()}
