@@ -102,6 +102,11 @@ def fit_view(
     return target + distance * away, target
 
 
+def viewer_url(host: str, port: int) -> str:
+    """Where a browser on this machine opens a view served on ``host:port``."""
+    return f"http://{'localhost' if host in ('0.0.0.0', '::', '') else host}:{port}/"
+
+
 @dataclass
 class _Pending:
     frames: list[FrameView] = field(default_factory=list)
@@ -247,8 +252,7 @@ class LiveViewer:
 
     @property
     def url(self) -> str:
-        host = "localhost" if self.host in ("0.0.0.0", "::", "") else self.host
-        return f"http://{host}:{self.port}/"
+        return viewer_url(self.host, self.port)
 
     # -- sessions ----------------------------------------------------------------------------
     def session(self, session_id: str, title: str | None = None) -> SessionView:

@@ -42,6 +42,7 @@ import numpy.typing as npt
 
 from slam.map_delta import MapDelta
 from web.scene import FrameView
+from web.viewer import viewer_url
 
 log = logging.getLogger("fusemap.viewer")
 
@@ -146,8 +147,7 @@ class ViewerProcess:
 
     @property
     def url(self) -> str:
-        host = "localhost" if self.host in ("0.0.0.0", "::", "") else self.host
-        return f"http://{host}:{self.port}/"
+        return viewer_url(self.host, self.port)
 
     @property
     def ready(self) -> bool:
