@@ -6,8 +6,10 @@ Four phases in one run: the idle service's ``/healthz`` under 10 polling clients
 HTTP stack's own floor); the session mapping alone (its fps unpolled); ``/healthz`` polled while it
 maps; ``GET /api/v1/sessions/{id}/pose`` polled while it maps, with 2 clients on the events stream.
 Writes p50/p99 latencies, request rates, the session's fps in each phase and the events' rates.
-``--viewer``: the service runs its live 3D view (in its own process, fed every frame and map update)
-as ``fusemap serve`` does by default; without it, ``--no-viewer``.
+``--viewer``: the service runs its live 3D view (in its own process) as ``fusemap serve`` does by
+default, nobody watching it; without it, ``--no-viewer``. ``--watch``: the view on, and Debian's
+headless chromium (software WebGL) watching it through ``/viewer/`` in every phase the session maps,
+so the engine sends its map updates and the view draws them.
 """
 
 from __future__ import annotations
@@ -98,6 +100,25 @@ def phase(url: str, path: str | None, pollers: int, seconds: float, sid: str | N
             "rate": len(lat) / dt, "fps": (f1 - f0) / dt, "events_hz": per_stream, "seconds": dt}
 
 
+class Watcher:
+    """Debian's headless chromium with the live view open (software WebGL), until ``close()``."""
+
+    def __init__(self, url: str) -> None:
+        sys.path.insert(0, str(ROOT / "tests" / "web"))
+        from browser_kit import CHROMIUM, FLAGS
+        from playwright.sync_api import sync_playwright
+
+        self._pw = sync_playwright().start()
+        self._browser = self._pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        self.page = self._browser.new_page(viewport={"width": 1000, "height": 700})
+        self.page.goto(url)
+        self.page.wait_for_selector("canvas", timeout=60000)
+
+    def close(self) -> None:
+        self._browser.close()
+        self._pw.stop()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--source", default="sim://lab?seed=1")
@@ -106,10 +127,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="each of the six phases lasts this long")
     ap.add_argument("--poll-hz", type=float, default=10.0, help="each client's rate in the paced phases (a page polls a few Hz)")
     ap.add_argument("--viewer", action="store_true", help="with the live 3D view (serve's default), not --no-viewer")
-    ap.add_argument("--out", type=Path, default=None, help="default bench/results/service.md (service_viewer.md with --viewer)")
+    ap.add_argument("--watch", action="store_true", help="the view on and a headless chromium watching it while the session maps")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default bench/results/service.md (service_viewer.md with --viewer, service_watched.md with --watch)")
     args = ap.parse_args()
+    args.viewer = args.viewer or args.watch
     if args.out is None:
-        args.out = ROOT / "bench" / "results" / ("service_viewer.md" if args.viewer else "service.md")
+        name = "service_watched.md" if args.watch else "service_viewer.md" if args.viewer else "service.md"
+        args.out = ROOT / "bench" / "results" / name
     tmp = ROOT / "bench" / "results" / "tmp" / "service"
     tmp.mkdir(parents=True, exist_ok=True)
     import json
@@ -118,12 +143,15 @@ def main() -> None:
     shutil.rmtree(tmp / "data", ignore_errors=True)
     load0 = os.getloadavg()
     server = Server(tmp / "data", viewer=args.viewer).start()
+    watcher = None
     try:
         idle = phase(server.url, "/healthz", args.pollers, args.seconds)
         with server.client() as c:
             sid = c.post("/api/v1/sessions", json={"source": args.source}).json()["id"]
             while c.get(f"/api/v1/sessions/{sid}").json()["frames"] < 5:
                 time.sleep(0.2)
+        if args.watch:
+            watcher = Watcher(f"{server.url}/viewer/?token={TOKEN}")
         alone = phase(server.url, None, 0, args.seconds, sid)
         health = phase(server.url, "/healthz", args.pollers, args.seconds, sid)
         pose = phase(server.url, f"/api/v1/sessions/{sid}/pose", args.pollers, args.seconds, sid, args.listeners)
@@ -133,6 +161,8 @@ def main() -> None:
             s = c.get(f"/api/v1/sessions/{sid}").json()
             c.post(f"/api/v1/sessions/{sid}/stop")
     finally:
+        if watcher is not None:
+            watcher.close()
         server.stop()
     load1 = os.getloadavg()
     ev = [min(st.get("state", 0.0), st.get("pose", 0.0)) for st in pose_hz["events_hz"] + pose["events_hz"]]
@@ -146,10 +176,11 @@ def main() -> None:
     }
     lines = [
         "# Service: latency, mapping rate and events while a session maps in its engine process"
-        + (", the live view on" if args.viewer else ", without the live view"),
+        + (", a browser watching the live view" if args.watch else ", the live view on, unwatched" if args.viewer
+           else ", without the live view"),
         "",
         f"Command: `python bench/service.py --source '{args.source}' --pollers {args.pollers} --seconds {args.seconds:g} --poll-hz {args.poll_hz:g}"
-        + (" --viewer`" if args.viewer else "`"),
+        + (" --watch`" if args.watch else " --viewer`" if args.viewer else "`"),
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; "
         f"load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end (1 min).",
         f"The session mapped {s['frames']} frames in all (dropped {s['dropped_frames']}: the simulated camera runs at its own "
@@ -166,7 +197,9 @@ def main() -> None:
         "",
         "Closed loop: each client sends its next request when the answer comes, so the clients, which run on the "
         "same 2 cores here, take what CPU the service leaves and the engine gets what is left over; on a robot the "
-        "clients are elsewhere. Paced: each client asks a fixed number of times a second.",
+        "clients are elsewhere. Paced: each client asks a fixed number of times a second."
+        + (" The watching chromium draws the view with software WebGL on the same 2 cores (on a robot the browser is "
+           "on the operator's machine): its CPU is part of what the session and the service lose here." if args.watch else ""),
         "",
         f"Events per stream ({args.listeners} streams, during the pose phases, closed loop then paced): "
         + "; ".join(", ".join(f"{k} {v:.1f} Hz" for k, v in sorted(st.items())) for st in pose["events_hz"] + pose_hz["events_hz"]),
@@ -177,7 +210,7 @@ def main() -> None:
     ]
     args.out.write_text("\n".join(lines) + "\n")
     args.out.with_suffix(".json").write_text(json.dumps(
-        {"source": args.source, "viewer": args.viewer, "pollers": args.pollers, "seconds": args.seconds, "load": [load0, load1],
+        {"source": args.source, "viewer": args.viewer, "watched": args.watch, "pollers": args.pollers, "seconds": args.seconds, "load": [load0, load1],
          "idle": idle, "alone": alone, "healthz": health, "pose": pose, "healthz_paced": health_hz, "pose_paced": pose_hz,
          "poll_hz": args.poll_hz, "checks": checks}, indent=2))
     print("\n".join(lines))
