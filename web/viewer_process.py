@@ -27,6 +27,7 @@ import collections
 import dataclasses
 import logging
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -173,8 +174,8 @@ class ViewerProcess:
         return self._ready.wait(timeout_s)
 
     def describe(self, timeout_s: float = 10.0) -> dict[str, dict[str, Any]]:
-        """What the child's scene holds, per session: map points and chunks, frames seen, running,
-        shown; the view's errors under ``"errors"``. Waits until everything queued before the call
+        """What the child's scene holds, per session: map points and chunks, map updates applied,
+        frames seen, running, shown; the view's errors under ``"errors"``. Waits until everything queued before the call
         is on screen (or ``timeout_s``); raises ``ViewerUnavailable`` when the child does not answer."""
         token = f"{time.monotonic_ns()}-{threading.get_ident()}"
         self._put(("describe", token, timeout_s))
@@ -321,8 +322,6 @@ class ViewerProcess:
             rc = self._proc.wait(5)
             return "its pipe broke"
         if rc < 0:
-            import signal
-
             try:
                 return f"killed by {signal.Signals(-rc).name}"
             except ValueError:
@@ -442,6 +441,7 @@ def _describe(viewer: Any) -> dict[str, Any]:
         out[v.session_id] = {
             "title": v.title, "running": v.running, "shown": viewer.shown == v.session_id,
             "map_points": s.map_points(), "map_chunks": len(s.map_node_names()), "frames": s.frames_seen,
+            "map_updates": sum(1 for u in list(v.stats) if u.kind == "map"),  # list(): a copy taken at once
         }
     return out
 

@@ -68,8 +68,6 @@ class ControlReader:
             elif isinstance(cmd, ResendMap):
                 self.resend_map.set()
             elif isinstance(cmd, WatchMap):
-                if cmd.watched and not self.map_watched:
-                    self.resend_map.set()  # what changed while nobody watched: the whole map, once
                 self.map_watched = cmd.watched
 
     def _service_gone(self) -> None:

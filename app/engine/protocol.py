@@ -103,7 +103,7 @@ class FrameDone:
     stage_seconds: dict[str, float]
     figures: dict[str, Any]  # SessionInfo fields: frames, fps, lost_frames, lost_spans, dropped_frames, ...
     queue_depth: int
-    thumbnail: npt.NDArray[np.uint8] | None  # (h, w, 3) RGB, a quarter of the image
+    thumbnail: npt.NDArray[np.uint8] | None  # (h, w, 3) RGB, a quarter of the image; None while no browser watches the view
     intrinsics: CameraIntrinsics
 
 

@@ -245,7 +245,9 @@ class EngineWorker:
         """Once a period, for the live view: the surface of the blocks written since the last update
         while a browser watches it; the whole map at the first update, after one connects, or when the
         view asks again (it was started again); nothing at all while none watches (no extraction, and
-        the tracker is dropped, so no written block is collected either). Returns the tracker to keep."""
+        the tracker is dropped, so no written block is collected either: the next watched update starts a
+        new tracker with the whole map; a tracker kept across a short unwatched spell missed nothing).
+        Returns the tracker to keep."""
         from slam.map_delta import MapChangeTracker
 
         if not self.control.map_watched:
@@ -347,11 +349,12 @@ class EngineWorker:
                    "lost_frames": info.lost_frames, "lost_spans": [list(s) for s in info.lost_spans],
                    "dropped_frames": info.dropped_frames, "progress": info.progress, "loop_closures": info.loop_closures,
                    **counts}
-        small = frame.colour[::4, ::4] if frame.colour.shape[1] > 200 else frame.colour
+        small = None  # the camera's image in the live view: only while a browser watches it
+        if self.spec.map_deltas and self.control.map_watched:
+            small = np.ascontiguousarray(frame.colour[::4, ::4] if frame.colour.shape[1] > 200 else frame.colour)
         self.emit(FrameDone(
             o.index, o.stamp_ns, o.T_world_camera, o.tracking.T_world_camera, T_wheel, o.tracking.status, cov,
-            dict(run.pipeline.last_stage_seconds), figures, feed.depth if feed is not None else 0,
-            np.ascontiguousarray(small), frame.intrinsics,
+            dict(run.pipeline.last_stage_seconds), figures, feed.depth if feed is not None else 0, small, frame.intrinsics,
         ))
 
     # -- the end ------------------------------------------------------------------------------------------

@@ -68,7 +68,7 @@ async def _viewer_port(request_or_ws: Request | WebSocket) -> int | None:
     viewer = request_or_ws.app.state.service.viewer
     if viewer is None:
         return None
-    if not getattr(viewer, "ready", True) and not await asyncio.to_thread(viewer.wait_ready, VIEWER_START_WAIT_S):
+    if not viewer.ready and not await asyncio.to_thread(viewer.wait_ready, VIEWER_START_WAIT_S):
         log.warning("live view: its process is not listening after %.0f s", VIEWER_START_WAIT_S)
     return int(viewer.port)
 

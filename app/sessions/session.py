@@ -126,14 +126,17 @@ class Session:
         """Whether a browser watches the live view: the engine sends map updates only while one does."""
         with self._lock:
             self._map_watched = watched
-            if self._engine_started and self.info.state.active:
-                self.engine.send(WatchMap(watched))
+            self._send_to_started(WatchMap(watched))
 
     def resend_map(self) -> None:
         """Have the engine send its whole map with its next map update (the live view lost it)."""
         with self._lock:
-            if self._engine_started and self.info.state.active:
-                self.engine.send(ResendMap())
+            self._send_to_started(ResendMap())
+
+    def _send_to_started(self, command: Any) -> None:
+        """A command for a running engine (a queued session's spec has not gone down the pipe yet)."""
+        if self._engine_started and self.info.state.active:
+            self.engine.send(command)
 
     def join(self, timeout: float | None = None) -> None:
         self.finished.wait(timeout)

@@ -33,7 +33,8 @@ def test_the_map_reaches_the_view_only_while_a_browser_watches_and_at_the_end(br
         sid = s.info.id
         wait_for(lambda: s.snapshot().frames >= 15, 240, "the session did not map 15 frames")
         unwatched = viewer.describe(30)[sid]
-        assert unwatched["frames"] > 0 and unwatched["map_points"] == 0, unwatched  # no map work for nobody
+        # no map work for nobody: not one map update reached the view while frames did
+        assert unwatched["frames"] > 0 and unwatched["map_updates"] == 0 and unwatched["map_points"] == 0, unwatched
 
         page = browser.new_page(viewport={"width": 800, "height": 600})
         try:
@@ -47,6 +48,10 @@ def test_the_map_reaches_the_view_only_while_a_browser_watches_and_at_the_end(br
             page.close()
         wait_for(lambda: viewer.watchers == 0, 30, "the view still counts a closed browser")
         assert state.manager.map_watched is False
+        time.sleep(3)  # an update the engine made before it heard lands meanwhile; then none come
+        before_end = viewer.describe(30)[sid]
+        time.sleep(2.5)
+        assert viewer.describe(30)[sid]["map_updates"] == before_end["map_updates"], "map updates went on unwatched"
 
         state.manager.stop(sid)
         assert s.finished.wait(60), "the session did not stop"
@@ -54,7 +59,8 @@ def test_the_map_reaches_the_view_only_while_a_browser_watches_and_at_the_end(br
         final = viewer.describe(30)[sid]
         while final["running"] and time.monotonic() < end:
             final = viewer.describe(30)[sid]
-        assert not final["running"] and final["map_points"] >= 0.9 * watched["map_points"], (final, watched)
+        assert not final["running"] and final["map_updates"] == before_end["map_updates"] + 1, (final, before_end)  # the final map
+        assert final["map_points"] >= 0.9 * watched["map_points"], (final, watched)
         assert final["frames"] >= watched["frames"]
     finally:
         state.close()

@@ -81,7 +81,7 @@ def test_commands_reach_the_engine_and_the_end_of_the_pipe_stops_it() -> None:
     assert control.parent_gone.wait(5)
 
 
-def test_the_live_views_watch_state_reaches_the_engine_and_a_new_watcher_asks_for_the_whole_map() -> None:
+def test_the_live_views_watch_state_and_a_request_for_the_whole_map_reach_the_engine() -> None:
     r, w = Pipe(duplex=False)
     control = ControlReader(r, lambda v, wz: None, exit_grace_s=None, map_watched=False)
     assert not control.map_watched and not control.resend_map.is_set()
@@ -89,9 +89,8 @@ def test_the_live_views_watch_state_reaches_the_engine_and_a_new_watcher_asks_fo
     deadline = time.monotonic() + 5
     while not control.map_watched and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert control.map_watched and control.resend_map.is_set()  # what changed unwatched: the whole map, once
-    control.resend_map.clear()
-    w.send(WatchMap(True))  # already watched: nothing to send again
+    # watching alone asks for nothing: the loop starts a new tracker, whose first update is the whole map
+    assert control.map_watched and not control.resend_map.is_set()
     w.send(WatchMap(False))
     while control.map_watched and time.monotonic() < deadline:
         time.sleep(0.01)
